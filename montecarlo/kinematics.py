@@ -1,0 +1,657 @@
+"""Exact kinematics of a cycloidal drive with profile and bore errors (MODEL.md §2–4).
+
+Array convention, used throughout: cases (samples) first, then input angles, then
+ring pins, ``(S, A, K)``. Per-tooth profile errors are ``(S, z1)`` in lobe order,
+per-bore clearances ``(S, N_cs)`` in bore order (MODEL.md §4 layout).
+
+How a contact is solved
+-----------------------
+With the eccentric at ``φ1`` the disc can only turn about its own centre ``O2``, so in
+the disc frame ring pin ``k`` moves on a circle of radius ``ρ_k = |P_k − O2|``. The pin
+touches the disc where that circle meets the actual pin-centre curve
+``Γ(θ) = C(θ) − δ(θ) n(θ)`` (eq. 1 of the seed, MODEL.md §2–3): a one-dimensional root
+``|Γ(θ)| = ρ_k`` on one flank, solved by safeguarded Newton inside the flank's bracket.
+Each pin sits in the valley around its nearest root; the falling flank of the lobe
+before it blocks the lag direction, the rising flank of the lobe after it the lead
+direction. The disc rotation follows from the polar angles, its derivative along
+``φ1`` in closed form by implicit differentiation, so the ratio ``i = dφ1/dφ2`` is
+exact at every angle, including both one-sided values where the carrying pin changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import Drive
+
+ARCSEC_PER_RAD = 648000.0 / np.pi
+ARCMIN_PER_RAD = 10800.0 / np.pi
+
+_THETA_TOL = 1e-13  # [rad] contact parameter; λ is then exact to ~1e-14 rad
+_ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
+_MAX_ITER = 200
+_CHUNK = 400_000  # elements per contact solve, to bound memory
+
+
+class SolverError(RuntimeError):
+    """A contact, switch or backlash solve that did not converge."""
+
+
+# --------------------------------------------------------------------------- curves
+
+
+def pin_centre_curve(drive: Drive, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nominal pin-centre curve ``C(θ) = R e^{iθ} − e e^{iNθ}`` and its derivatives.
+
+    Parameters
+    ----------
+    drive : Drive
+    theta : ndarray
+        Curve parameter [rad].
+
+    Returns
+    -------
+    c, dc, ddc : ndarray of complex
+        ``C``, ``dC/dθ``, ``d²C/dθ²`` [mm] as complex numbers ``x + iy`` (MODEL.md §2).
+    """
+    r, e, n = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins
+    a = r * np.exp(1j * theta)
+    b = e * np.exp(1j * n * theta)
+    return a - b, 1j * (a - n * b), -(a - n * n * b)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.imag(np.conj(a) * b)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.real(np.conj(a) * b)
+
+
+def actual_curve(drive: Drive, theta: np.ndarray, profile_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` for a piecewise-constant ``δ``.
+
+    ``n`` is the outward unit normal of ``C``; ``δ ≥ 0`` removes material (MODEL.md §2).
+    """
+    c, dc, ddc = pin_centre_curve(drive, theta)
+    speed = np.abs(dc)
+    normal = -1j * dc / speed
+    dnormal = -1j * (ddc / speed - dc * _dot(dc, ddc) / speed**3)
+    return c - profile_error * normal, dc - profile_error * dnormal
+
+
+# --------------------------------------------------------------------------- root finding
+
+
+def _rtsafe(
+    fdf: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    x0: np.ndarray,
+    xtol: float,
+    flo: np.ndarray | None = None,
+    fhi: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised Newton safeguarded by bisection, for ``f(lo)·f(hi) <= 0``.
+
+    ``fdf(x, index)`` returns ``f`` and ``df/dx`` at ``x`` for the flat elements
+    ``index``; only elements still moving are evaluated. Returns the root, flat, and
+    a mask of the elements that converged.
+    """
+    lo, hi = lo.ravel(), hi.ravel()
+    everything = np.arange(lo.size)
+    flo = fdf(lo, everything)[0] if flo is None else flo.ravel()
+    fhi = fdf(hi, everything)[0] if fhi is None else fhi.ravel()
+    lower_is_negative = flo <= 0
+    xl = np.where(lower_is_negative, lo, hi)  # f(xl) <= 0
+    xh = np.where(lower_is_negative, hi, lo)  # f(xh) >= 0
+    x = np.clip(x0.ravel(), np.minimum(lo, hi), np.maximum(lo, hi))
+    x = np.where(flo == 0, lo, np.where(fhi == 0, hi, x))
+    converged = (flo == 0) | (fhi == 0)
+    todo = np.flatnonzero(~converged)
+    for _ in range(_MAX_ITER):
+        if todo.size == 0:
+            break
+        xt = x[todo]
+        f, df = fdf(xt, todo)
+        negative = f < 0
+        xl[todo] = np.where(negative, xt, xl[todo])
+        xh[todo] = np.where(negative, xh[todo], xt)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = xt - f / df
+        outside = ~np.isfinite(newton) | ((newton - xl[todo]) * (newton - xh[todo]) > 0)
+        new = np.where(outside, 0.5 * (xl[todo] + xh[todo]), newton)
+        done = (np.abs(new - xt) <= xtol) | (np.abs(xh[todo] - xl[todo]) <= xtol) | (f == 0)
+        x[todo] = new
+        converged[todo[done]] = True
+        todo = todo[~done]
+    return x, converged
+
+
+# --------------------------------------------------------------------------- contacts
+
+
+@dataclass(frozen=True)
+class _Contact:
+    """Disc rotation from nominal at first contact, ``λ`` [rad], and ``dλ/dφ1`` [-]."""
+
+    rotation: np.ndarray
+    rate: np.ndarray
+
+
+def pin_contact(
+    drive: Drive,
+    input_angle: np.ndarray,
+    pin: np.ndarray,
+    profile_error: np.ndarray,
+    case: np.ndarray,
+    direction: int,
+) -> _Contact:
+    """First contact of ring pin ``pin`` when the disc turns from its nominal angle.
+
+    Parameters
+    ----------
+    drive : Drive
+    input_angle : ndarray
+        Eccentric angle ``φ1`` [rad]; broadcast with ``pin`` and ``case``.
+    pin : ndarray of int
+        Ring-pin index ``k`` (pin at ``2πk/N``).
+    profile_error : ndarray, shape (S, z1)
+        Inward normal offset of each lobe ``δ_j`` [mm].
+    case : ndarray of int
+        Row of ``profile_error`` for each element.
+    direction : {+1, -1}
+        +1 turns the disc in the lag direction (``φ2 > −φ1/z1``), −1 in the lead.
+
+    Returns
+    -------
+    _Contact
+        ``rotation`` ``λ = φ2 + φ1/z1`` at contact [rad] (``±inf`` where the pin cannot
+        touch, e.g. at a lobe tip), ``rate`` ``dλ/dφ1`` along that contact [-].
+
+    Raises
+    ------
+    SolverError
+        If a contact that exists does not converge.
+    """
+    z1, n = drive.z1, drive.ring_pins
+    input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
+    pin_angle = 2 * np.pi * pin / n
+    theta_nominal = pin_angle + input_angle / z1
+    valley = np.rint(theta_nominal * z1 / (2 * np.pi))
+    root = 2 * np.pi * valley / z1
+    half = np.pi / z1
+    offset = np.abs(theta_nominal - root)
+    if direction > 0:  # falling flank of the lobe before the valley
+        lobe = (valley.astype(np.int64) - 1) % z1
+        lo, hi, guess = root - half, root, root - offset
+    else:  # rising flank of the lobe after it
+        lobe = valley.astype(np.int64) % z1
+        lo, hi, guess = root, root + half, root + offset
+    delta = profile_error[case, lobe]
+    shape = delta.shape
+
+    centre = drive.eccentricity * np.exp(1j * input_angle)  # O2
+    v = drive.pin_circle_radius * np.exp(1j * pin_angle) - centre  # P_k − O2
+    rho2 = np.abs(v) ** 2
+    delta_flat, rho2_flat = delta.ravel(), rho2.ravel()
+    lo, hi, guess = lo.ravel(), hi.ravel(), guess.ravel()
+
+    def fdf(theta: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g, dg = actual_curve(drive, theta, delta_flat[index])
+        return np.abs(g) ** 2 - rho2_flat[index], 2 * _dot(g, dg)
+
+    everything = np.arange(lo.size)
+    f_lo, f_hi = fdf(lo, everything)[0], fdf(hi, everything)[0]
+    exists = f_lo * f_hi <= 0
+    chosen = np.flatnonzero(exists)
+    theta = guess.copy()
+    theta[chosen], converged = _rtsafe(
+        lambda x, i: fdf(x, chosen[i]), lo[chosen], hi[chosen], guess[chosen], _THETA_TOL, f_lo[chosen], f_hi[chosen]
+    )
+    if not converged.all():
+        raise SolverError(f"tooth contact did not converge for {np.count_nonzero(~converged)} pin positions")
+    theta, exists = theta.reshape(shape), exists.reshape(shape)
+
+    g, dg = actual_curve(drive, theta, delta)
+    rotation = np.angle(v * np.conj(g) * np.exp(1j * input_angle / z1))
+    dv = -1j * centre
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dtheta = _dot(v, dv) / _dot(g, dg)
+    # At an exact root or tip (possible only with δ = 0) the conjugate value holds.
+    dtheta = np.where(np.isfinite(dtheta), dtheta, 1.0 / z1)
+    rate = _cross(v, dv) / rho2 - _cross(g, dg) / np.abs(g) ** 2 * dtheta + 1.0 / z1
+    sentinel = np.inf if direction > 0 else -np.inf
+    return _Contact(np.where(exists, rotation, sentinel), np.where(exists, rate, 0.0))
+
+
+@dataclass(frozen=True)
+class _Envelope:
+    rotation: np.ndarray  # (S, A) first contact over all pins [rad]
+    rate: np.ndarray  # (S, A) its dλ/dφ1
+    pin: np.ndarray  # (S, A) the carrying pin
+
+
+def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndarray, direction: int) -> _Envelope:
+    """First contact over all ring pins at each input angle.
+
+    Parameters
+    ----------
+    input_angle : ndarray, shape (A,) or (S, A)
+        ``φ1`` [rad].
+    profile_error : ndarray, shape (S, z1)
+        ``δ_j`` [mm].
+    direction : {+1, -1}
+        Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
+    """
+    s = profile_error.shape[0]
+    angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
+    k = drive.ring_pins
+    pins = np.arange(k)[None, None, :]
+    cases = np.arange(s)[:, None, None]
+    step = max(1, _CHUNK // (s * k))
+    rotation = np.empty(angles.shape)
+    rate = np.empty(angles.shape)
+    carrier = np.empty(angles.shape, dtype=np.int64)
+    for start in range(0, angles.shape[1], step):  # chunks of angles bound the memory
+        part = slice(start, start + step)
+        contact = pin_contact(drive, angles[:, part, None], pins, profile_error, cases, direction)
+        best = np.argmin(contact.rotation, axis=-1) if direction > 0 else np.argmax(contact.rotation, axis=-1)
+        rotation[:, part] = np.take_along_axis(contact.rotation, best[..., None], -1)[..., 0]
+        rate[:, part] = np.take_along_axis(contact.rate, best[..., None], -1)[..., 0]
+        carrier[:, part] = best
+    if not np.all(np.isfinite(rotation)):
+        raise SolverError("no ring pin touches the disc at some input angle: the profile error is too large")
+    return _Envelope(rotation, rate, carrier)
+
+
+# --------------------------------------------------------------------------- switches
+
+
+@dataclass(frozen=True)
+class _Switches:
+    case: np.ndarray  # (E,)
+    input_angle: np.ndarray  # (E,) [rad]
+    rotation: np.ndarray  # (E,) λ at the switch [rad]
+    rates: np.ndarray  # (E, 2) dλ/dφ1 of the outgoing and the incoming pin
+
+
+def _locate_switches(
+    drive: Drive, grid: np.ndarray, envelope: _Envelope, profile_error: np.ndarray, direction: int
+) -> _Switches:
+    """Input angles where the carrying pin changes, solved to ``_ANGLE_TOL``.
+
+    Each grid interval whose end points have different carriers holds a crossing of
+    their ``λ`` curves; it is solved by safeguarded Newton and then checked against
+    every other pin. An interval where a third pin carries in between is subdivided.
+    """
+    case, a = np.nonzero(envelope.pin[:, :-1] != envelope.pin[:, 1:])
+    lo, hi = grid[a], grid[a + 1]
+    out_pin, in_pin = envelope.pin[case, a], envelope.pin[case, a + 1]
+    found: list[tuple[np.ndarray, ...]] = []
+    for _ in range(12):
+        if case.size == 0:
+            break
+
+        def fdf(phi: np.ndarray, i: np.ndarray, p=out_pin, q=in_pin, c=case) -> tuple[np.ndarray, np.ndarray]:
+            cp = pin_contact(drive, phi, p[i], profile_error, c[i], direction)
+            cq = pin_contact(drive, phi, q[i], profile_error, c[i], direction)
+            return direction * (cp.rotation - cq.rotation), direction * (cp.rate - cq.rate)
+
+        phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
+        if not converged.all():
+            raise SolverError("a carrying-pin switch did not converge")
+        cp = pin_contact(drive, phi, out_pin, profile_error, case, direction)
+        cq = pin_contact(drive, phi, in_pin, profile_error, case, direction)
+        everyone = pin_contact(
+            drive, phi[:, None], np.arange(drive.ring_pins)[None, :], profile_error, case[:, None], direction
+        ).rotation
+        extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
+        tolerance = 1e-13 + 1e-9 * np.abs(cp.rotation)
+        ok = direction * (cp.rotation - extreme) <= tolerance
+        found.append((case[ok], phi[ok], cp.rotation[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
+        if ok.all():
+            break
+        # A third pin carries inside the interval: split it and look again.
+        bad = ~ok
+        sub = np.linspace(lo[bad], hi[bad], 17, axis=-1)  # (B, 17)
+        bad_case = case[bad]
+        sub_env = tooth_envelope(drive, sub, profile_error[bad_case], direction)
+        b, j = np.nonzero(sub_env.pin[:, :-1] != sub_env.pin[:, 1:])
+        case = bad_case[b]
+        lo, hi = sub[b, j], sub[b, j + 1]
+        out_pin, in_pin = sub_env.pin[b, j], sub_env.pin[b, j + 1]
+    else:
+        raise SolverError("carrying-pin switches could not be separated")
+    if not found:
+        return _Switches(np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty((0, 2)))
+    return _Switches(*(np.concatenate(parts) for parts in zip(*found, strict=True)))
+
+
+def _golden_max(func: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, xtol: float) -> np.ndarray:
+    """Largest value of ``func`` on ``[lo, hi]`` per case, by golden-section search.
+
+    ``func`` maps angles ``(S, P)`` to values ``(S, P)``; the function must be unimodal
+    in the bracket (a smooth peak or a kink of an envelope). Stops when the bracket is
+    narrower than ``xtol`` [rad].
+    """
+    ratio = (np.sqrt(5.0) - 1) / 2
+    a, b = lo.copy(), hi.copy()
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    values = func(np.stack([lo, hi, c, d], axis=-1))
+    best = values.max(axis=1)
+    fc, fd = values[:, 2], values[:, 3]
+    while np.any(b - a > xtol):
+        left = fc >= fd  # the maximum lies in [a, d]
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+        new = np.where(left, b - ratio * (b - a), a + ratio * (b - a))
+        fnew = func(new[:, None])[:, 0]
+        c, d = np.where(left, new, d), np.where(left, c, new)
+        fc, fd = np.where(left, fnew, fd), np.where(left, fc, fnew)
+        best = np.maximum(best, fnew)
+    return best
+
+
+# --------------------------------------------------------------------------- output mechanism
+
+
+def _bore_geometry(drive: Drive) -> tuple[np.ndarray, float]:
+    out = drive.output
+    assert out is not None
+    angles = out.bore_angles
+    return out.bolt_circle_diameter / 2 * np.exp(1j * angles), out.bolt_circle_diameter / 2
+
+
+def _output_range(
+    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
+) -> np.ndarray:
+    """Extreme output-flange rotation ``ψ`` that every bore allows [rad].
+
+    Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (MODEL.md §4), an
+    interval of ``ψ`` in closed form. ``side`` +1 gives the largest ``ψ`` of the
+    intersection, −1 the smallest. Shapes: angles ``(S, A)``, clearance ``(S, N_cs)``.
+    """
+    bores, radius = _bore_geometry(drive)
+    centre = drive.eccentricity * np.exp(1j * input_angle)[..., None]
+    a = centre + np.exp(1j * disc_angle)[..., None] * bores  # bore centres, (S, A, N_cs)
+    reach = drive.eccentricity + clearance[:, None, :]
+    cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
+    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
+    middle = np.angle(a * np.conj(bores))
+    if side > 0:
+        return (middle + half).min(-1)
+    return (middle - half).max(-1)
+
+
+# --------------------------------------------------------------------------- the solve
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Kinematic figures of each case (MODEL.md §3–4).
+
+    Attributes
+    ----------
+    fluctuation_percent : ndarray (S,)
+        ``100 · max |i/i0 − 1|`` over the cycle [%].
+    te_pp_arcsec : ndarray (S,)
+        Peak-to-peak transmission error ``φ2 + φ1/z1`` at the output [arcsec].
+    phi0_rad, dphi_rad : ndarray (S,)
+        The seed's backlash convention (Table 13): input rotation of phase A (disc
+        still) and of phase B (to the first bore contact) [rad]; NaN without bores.
+    lost_motion_arcmin : ndarray (S,)
+        Total free play of the output, input held, both directions, the maximum over one
+        input turn [arcmin]; NaN without bores.
+    input_angle : ndarray (A,)
+        Grid of the transmission curve, ``φ1`` [rad], over the cycle.
+    ratio : ndarray (S, A)
+        ``i/i0`` of the carrying pin on that grid [-].
+    transmission_error : ndarray (S, A)
+        ``φ2 + φ1/z1`` on that grid [rad].
+    carrying_pin : ndarray (S, A)
+        Index of the carrying ring pin.
+    """
+
+    fluctuation_percent: np.ndarray
+    te_pp_arcsec: np.ndarray
+    phi0_rad: np.ndarray
+    dphi_rad: np.ndarray
+    lost_motion_arcmin: np.ndarray
+    input_angle: np.ndarray
+    ratio: np.ndarray
+    transmission_error: np.ndarray
+    carrying_pin: np.ndarray
+
+
+def _as_cases(value: object, per_case: int, name: str, cases: int | None = None) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full((cases or 1, per_case), float(array))
+    elif array.ndim == 1:
+        array = np.repeat(array[:, None], per_case, axis=1)
+    if array.ndim != 2 or array.shape[1] != per_case:
+        raise ValueError(f"{name} must have shape (S,) or (S, {per_case}), got {np.shape(value)}")
+    if not np.all(np.isfinite(array)) or np.any(array < 0):
+        raise ValueError(f"{name} must be finite and non-negative [mm]")
+    return array
+
+
+def max_profile_error(drive: Drive) -> float:
+    """Largest profile error the solver accepts, half the eccentricity [mm].
+
+    The contact search assumes every pin stays in the valley it sits in nominally; errors
+    of the order of the lobe height break that (and no drive is made that badly).
+    """
+    return drive.eccentricity / 2
+
+
+def ratio_deviation(rate: np.ndarray, z1: int) -> np.ndarray:
+    """``i/i0 − 1`` from ``dλ/dφ1``: ``i/i0 = 1/(1 − z1 dλ/dφ1)`` with ``i0 = −z1`` [-]."""
+    return 1.0 / (1.0 - z1 * rate) - 1.0
+
+
+def solve(
+    drive: Drive,
+    profile_error: object,
+    bore_error: object = None,
+    *,
+    angles_per_pitch: int = 48,
+    turns: int = 1,
+) -> Solution:
+    """Solve the drive for each case.
+
+    Parameters
+    ----------
+    drive : Drive
+    profile_error : array_like, shape (), (S,) or (S, z1)
+        Profile error of every lobe [mm]: a scalar or ``(S,)`` is uniform over the lobes.
+    bore_error : array_like, shape (), (S,) or (S, N_cs), optional
+        Radial clearance of each bore beyond nominal [mm], on top of the designed
+        clearance of ``drive``; default 0. Ignored without an output mechanism.
+    angles_per_pitch : int
+        Grid points per ring-pin pitch of the input, ``2π/N``. Switches are solved
+        exactly; the grid only has to separate them (see the resolution test).
+    turns : int
+        Input turns of the cycle for per-tooth errors (one is enough, MODEL.md §3).
+
+    Returns
+    -------
+    Solution
+    """
+    z1, n = drive.z1, drive.ring_pins
+    delta = _as_cases(profile_error, z1, "profile_error")
+    s = delta.shape[0]
+    if np.any(delta >= max_profile_error(drive)):
+        raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
+    uniform = bool(np.all(delta == delta[:, :1]))
+    pitch = 2 * np.pi / n
+    if uniform:  # the ratio repeats every pitch (MODEL.md §3)
+        grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
+    else:
+        grid = np.linspace(0.0, turns * 2 * np.pi, turns * n * angles_per_pitch + 1)
+
+    lag = tooth_envelope(drive, grid, delta, +1)
+    switches = _locate_switches(drive, grid, lag, delta, +1)
+    deviation = np.abs(ratio_deviation(lag.rate, z1)).max(axis=1)
+    if switches.case.size:
+        at_switch = np.abs(ratio_deviation(switches.rates, z1)).max(axis=1)
+        np.maximum.at(deviation, switches.case, at_switch)
+
+    te_max = lag.rotation.max(axis=1)
+    if switches.case.size:
+        np.maximum.at(te_max, switches.case, switches.rotation)
+    te_min = _refine_min_lag(drive, grid, lag, delta)
+
+    phi0 = dphi = lost_motion = np.full(s, np.nan)
+    if drive.output is not None:
+        clearance = _as_cases(0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s)
+        if clearance.shape[0] != s:
+            raise ValueError(f"bore_error has {clearance.shape[0]} cases, profile_error {s}")
+        clearance = clearance + drive.designed_bore_clearance
+        phi0 = _phase_a(drive, delta)
+        dphi = _phase_b(drive, delta, clearance, phi0) - phi0
+        lost_motion = _lost_motion(drive, delta, clearance, lag, grid, uniform, angles_per_pitch) * ARCMIN_PER_RAD
+
+    return Solution(
+        fluctuation_percent=100 * deviation,
+        te_pp_arcsec=(te_max - te_min) * ARCSEC_PER_RAD,
+        phi0_rad=phi0,
+        dphi_rad=dphi,
+        lost_motion_arcmin=lost_motion,
+        input_angle=grid,
+        ratio=1.0 + ratio_deviation(lag.rate, z1),
+        transmission_error=lag.rotation,
+        carrying_pin=lag.pin,
+    )
+
+
+def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) -> _Envelope:
+    """Envelope at one angle per case, ``phi`` (S,)."""
+    env = tooth_envelope(drive, phi[:, None], delta, direction)
+    return _Envelope(env.rotation[:, 0], env.rate[:, 0], env.pin[:, 0])
+
+
+def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray) -> np.ndarray:
+    """Smallest lag over the cycle: the grid minimum refined by golden section."""
+    a = lag.rotation.argmin(axis=1)
+    spacing = grid[1] - grid[0]  # the cycle is periodic: a bracket may leave the grid
+    lo, hi = grid[a] - spacing, grid[a] + spacing
+    # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
+    return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
+
+
+def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
+    """``φ0``: input rotation with the disc held at ``φ2 = 0`` until a tooth touches [rad].
+
+    Root of ``λ_lag(φ1) − φ1/z1`` (MODEL.md §4, phase A).
+    """
+    z1 = drive.z1
+
+    def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        env = _at_angle(drive, phi, delta[i], +1)
+        return env.rotation - phi / z1, env.rate - 1.0 / z1
+
+    lo = np.zeros(delta.shape[0])
+    hi = _expand(fdf, lo, 2 * delta.max(axis=1) / drive.eccentricity + 1e-9, positive=False)
+    phi0, converged = _rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
+    if not converged.all():
+        raise SolverError("phase A (φ0) did not converge")
+    return phi0
+
+
+def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.ndarray) -> np.ndarray:
+    """Input angle of the first driving-pin contact, output held, disc driven [rad].
+
+    Root of ``max_j |O2 + Rot(φ2) r_f,j − r_cs,j| − (e + Δd_j)`` (the seed's eq. 2).
+    """
+    z1, e = drive.z1, drive.eccentricity
+    bores, radius = _bore_geometry(drive)
+
+    def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        env = _at_angle(drive, phi, delta[i], +1)
+        disc = env.rotation - phi / z1
+        ddisc = env.rate - 1.0 / z1
+        centre = e * np.exp(1j * phi)[:, None]
+        gap = centre + (np.exp(1j * disc)[:, None] - 1.0) * bores  # bore centre − pin centre
+        dgap = 1j * centre + 1j * np.exp(1j * disc)[:, None] * bores * ddisc[:, None]
+        distance = np.abs(gap)
+        g = distance - e - clearance[i]
+        j = g.argmax(axis=1)[:, None]
+        dg = _dot(gap, dgap) / distance
+        return np.take_along_axis(g, j, 1)[:, 0], np.take_along_axis(dg, j, 1)[:, 0]
+
+    step = 2 * clearance.max(axis=1) * z1 / radius + 1e-9
+    hi = _expand(fdf, phi0, phi0 + step, positive=True)
+    phi, converged = _rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
+    if not converged.all():
+        raise SolverError("phase B (Δφ) did not converge")
+    return phi
+
+
+def _expand(
+    fdf: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray, positive: bool
+) -> np.ndarray:
+    """Move ``hi`` away from ``lo`` until ``f(hi)`` has the wanted sign."""
+    hi = hi.copy()
+    everything = np.arange(hi.size)
+    for _ in range(60):
+        f, _ = fdf(hi, everything)
+        short = f < 0 if positive else f > 0
+        if not short.any():
+            return hi
+        hi = np.where(short, lo + 2 * (hi - lo), hi)
+    raise SolverError("could not bracket the backlash root")
+
+
+def _lost_motion(
+    drive: Drive,
+    delta: np.ndarray,
+    clearance: np.ndarray,
+    lag_cycle: _Envelope,
+    cycle_grid: np.ndarray,
+    uniform: bool,
+    angles_per_pitch: int,
+) -> np.ndarray:
+    """Lost motion at the output, the maximum over one input turn [rad].
+
+    At each ``φ1`` the output can reach ``ψ_max`` with the disc at its lag limit and
+    ``ψ_min`` with the disc at its lead limit; lost motion is ``ψ_max − ψ_min``: the
+    tooth play plus the bore play (MODEL.md §4), without linearising their sum.
+    """
+    z1, n = drive.z1, drive.ring_pins
+    turn = np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1)
+    if uniform:  # λ repeats every pitch: tile the cycle's values
+        lag = _tile(lag_cycle.rotation, n)
+        lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
+    else:
+        lag = lag_cycle.rotation[:, : turn.size]
+        lead = tooth_envelope(drive, turn, delta, -1).rotation
+
+    def play(phi: np.ndarray, lag: np.ndarray, lead: np.ndarray) -> np.ndarray:
+        nominal = -phi / z1
+        return _output_range(drive, phi, nominal + lag, clearance, +1) - _output_range(
+            drive, phi, nominal + lead, clearance, -1
+        )
+
+    grid_play = play(np.broadcast_to(turn, lag.shape), lag, lead)
+    a = grid_play.argmax(axis=1)
+    spacing = turn[1] - turn[0]
+    lo, hi = turn[a] - spacing, turn[a] + spacing
+
+    def at(phi: np.ndarray) -> np.ndarray:
+        lag_at = tooth_envelope(drive, phi, delta, +1).rotation
+        lead_at = tooth_envelope(drive, phi, delta, -1).rotation
+        return play(phi, lag_at, lead_at)
+
+    # The peak is often a kink of an envelope: 1e-9 rad there is ~1e-12 rad of play.
+    return np.maximum(_golden_max(at, lo, hi, 1e-9), grid_play.max(axis=1))
+
+
+def _tile(per_pitch: np.ndarray, pitches: int) -> np.ndarray:
+    """Repeat values on ``[0, pitch]`` (end point included) over ``pitches`` pitches."""
+    body = np.tile(per_pitch[:, :-1], (1, pitches))
+    return np.concatenate([body, per_pitch[:, :1]], axis=1)
