@@ -36,7 +36,7 @@ def bench_paper_cells(repeats: int = 3) -> dict[str, float]:
         walls = []
         for _ in range(repeats):
             start = time.perf_counter()
-            subprocess.run(command, check=True)
+            subprocess.run(command, check=True, capture_output=True)
             walls.append(time.perf_counter() - start)
         _, cases = read_cases(source)
         start = time.perf_counter()

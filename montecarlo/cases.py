@@ -46,6 +46,8 @@ _FIELD_COLUMN = {
     "bolt_circle_diameter": "bolt_circle_diameter_mm",
     "bore_diameter": "bore_diameter_mm",
 }
+# In module form the derived lengths are set by these columns.
+_MODULE_COLUMN = {"pin_circle_radius": "module_mm", "eccentricity": "addendum_factor", "pin_radius": "pin_factor"}
 
 
 class CaseError(ValueError):
@@ -121,6 +123,8 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
             )
     except GeometryError as error:
         column = _FIELD_COLUMN.get(error.field, error.field)
+        if form == MODULE_FORM:  # R, e and rp were derived from these columns
+            column = _MODULE_COLUMN.get(error.field, column)
         raise CaseError(f"{path}:{line}: column {column}: {error.message}") from None
 
     profile_error = _number(path, line, "profile_error_mm", need("profile_error_mm"))

@@ -111,6 +111,7 @@ def _rtsafe(
     x = np.clip(x0.ravel(), np.minimum(lo, hi), np.maximum(lo, hi))
     x = np.where(flo == 0, lo, np.where(fhi == 0, hi, x))
     converged = (flo == 0) | (fhi == 0)
+    previous = np.abs(hi - lo)  # last step taken, for the bisection guard
     todo = np.flatnonzero(~converged)
     for _ in range(_MAX_ITER):
         if todo.size == 0:
@@ -122,8 +123,11 @@ def _rtsafe(
         xh[todo] = np.where(negative, xh[todo], xt)
         with np.errstate(divide="ignore", invalid="ignore"):
             newton = xt - f / df
-        outside = ~np.isfinite(newton) | ((newton - xl[todo]) * (newton - xh[todo]) > 0)
+        # Bisect where Newton leaves the bracket or does not at least halve its step.
+        slow = np.abs(newton - xt) > 0.5 * previous[todo]
+        outside = ~np.isfinite(newton) | ((newton - xl[todo]) * (newton - xh[todo]) > 0) | slow
         new = np.where(outside, 0.5 * (xl[todo] + xh[todo]), newton)
+        previous[todo] = np.abs(new - xt)
         done = (np.abs(new - xt) <= xtol) | (np.abs(xh[todo] - xl[todo]) <= xtol) | (f == 0)
         x[todo] = new
         converged[todo[done]] = True
@@ -560,7 +564,8 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
     phi0, converged = _rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase A (φ0) did not converge")
-    return phi0
+    # Without profile error a tooth touches at once (λ = 0 up to round-off).
+    return np.where(delta.max(axis=1) == 0, 0.0, phi0)
 
 
 def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.ndarray) -> np.ndarray:
@@ -589,7 +594,8 @@ def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.nd
     phi, converged = _rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase B (Δφ) did not converge")
-    return phi
+    # A bore without clearance touches its pin at once: |O2| = e when φ2 = 0.
+    return np.where(clearance.min(axis=1) == 0, phi0, phi)
 
 
 def _expand(

@@ -1,0 +1,130 @@
+"""``montecarlo evaluate`` and ``montecarlo reproduce`` end to end, bad input included."""
+
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from montecarlo.cli import main
+
+HEADER = "z1,module_mm,addendum_factor,pin_factor,profile_error_mm,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,bore_diameter_mm,bore_error_mm"  # noqa: E501
+GOOD_ROWS = [
+    "43,3,0.25,1,0.009,8,20,80,22.25,0.0045",  # Table 13, first cell
+    "9,1,0.3,1,0.003,,,,,",  # Table 9, z1 = 9, IT5: no output mechanism
+    "43,3,0.25,1,0.05,8,20,80,22.25,0.026",  # Table 13, last cell
+]
+
+
+def write(path, lines):
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def read(path):
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def test_evaluate_keeps_rows_in_order_and_leaves_backlash_empty_without_bores(tmp_path):
+    source = write(tmp_path / "cases.csv", [HEADER, *GOOD_ROWS])
+    target = tmp_path / "out" / "results.csv"
+    assert main(["evaluate", str(source), "-o", str(target)]) == 0
+    rows = read(target)
+    assert [r["profile_error_mm"] for r in rows] == ["0.009", "0.003", "0.05"]
+    assert float(rows[0]["dphi_rad"]) == pytest.approx(0.005207, rel=5e-4)  # Table 13
+    assert float(rows[2]["dphi_rad"]) == pytest.approx(0.029456, rel=5e-4)  # Table 13
+    assert float(rows[1]["fluctuation_percent"]) == pytest.approx(0.406642, rel=0.01)  # Table 9
+    assert rows[1]["phi0_rad"] == rows[1]["dphi_rad"] == rows[1]["lost_motion_arcmin"] == ""
+    assert all(float(r["te_pp_arcsec"]) > 0 for r in rows)
+
+
+def test_evaluate_direct_form(tmp_path):
+    # Table 4's z1 = 21 drive in direct form equals the module form.
+    module = write(
+        tmp_path / "m.csv", ["z1,module_mm,addendum_factor,pin_factor,profile_error_mm", "21,1.5,0.3,1,0.005"]
+    )
+    direct = write(
+        tmp_path / "d.csv",
+        ["z1,pin_circle_radius_mm,eccentricity_mm,pin_radius_mm,profile_error_mm", "21,16.5,0.525,1.5,0.005"],
+    )
+    assert main(["evaluate", str(module), "-o", str(tmp_path / "m_out.csv")]) == 0
+    assert main(["evaluate", str(direct), "-o", str(tmp_path / "d_out.csv")]) == 0
+    a, b = read(tmp_path / "m_out.csv")[0], read(tmp_path / "d_out.csv")[0]
+    assert float(a["fluctuation_percent"]) == pytest.approx(float(b["fluctuation_percent"]), rel=1e-9)
+
+
+BAD = [
+    (["43,3,0.25,1,abc,8,20,80,22.25,0.0045"], 2, "profile_error_mm", "not a number"),
+    (["43,3,0.25,1,0.009,8,20,80,22.25,-0.001"], 2, "bore_error_mm", "negative"),
+    (["43,3,0.25,1,nan,8,20,80,22.25,0.001"], 2, "profile_error_mm", "finite"),
+    (["43.5,3,0.25,1,0.009,8,20,80,22.25,0.0045"], 2, "z1", "whole number"),
+    (["9,1,0.3,1.6,0.003,,,,,"], 2, "pin_factor", "undercut"),
+    (["43,3,0.25,1,0.009,8,20,80,,0.0045"], 2, "bore_diameter_mm", "missing"),
+    (["43,3,0.25,1,0.009,8,20,80,21,0.0045"], 2, "bore_diameter_mm", "smaller"),
+    (["9,1,0.3,1,0.003,,,,,0.001"], 2, "bore_error_mm", "no output mechanism"),
+    (["9,1,0.3,1,0.9,,,,,"], 2, "profile_error_mm", "eccentricity"),
+    ([*GOOD_ROWS, "43,3,1.5,1,0.009,8,20,80,22.25,0.0045"], 5, "addendum_factor", "between 0 and 1"),
+]
+
+
+@pytest.mark.parametrize(("rows", "line", "column", "words"), BAD)
+def test_bad_row_names_line_and_column_and_writes_nothing(tmp_path, capsys, rows, line, column, words):
+    source = write(tmp_path / "cases.csv", [HEADER, *rows])
+    target = tmp_path / "results.csv"
+    assert main(["evaluate", str(source), "-o", str(target)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"cases.csv:{line}: column {column}:" in err
+    assert words in err
+    assert not target.exists()
+
+
+def test_bad_file_level_input(tmp_path, capsys):
+    target = tmp_path / "results.csv"
+    cases = [
+        (write(tmp_path / "unknown.csv", ["z1,modul_mm", "9,1"]), "column modul_mm: unknown column"),
+        (write(tmp_path / "empty.csv", [""]), "empty"),
+        (write(tmp_path / "header_only.csv", [HEADER]), "no cases"),
+        (tmp_path / "missing.csv", "cannot be read"),
+    ]
+    for source, words in cases:
+        assert main(["evaluate", str(source), "-o", str(target)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err, err
+        assert not target.exists()
+
+
+def test_existing_output_survives_a_bad_input(tmp_path):
+    target = write(tmp_path / "results.csv", ["precious"])
+    source = write(tmp_path / "cases.csv", [HEADER, BAD[0][0][0]])
+    assert main(["evaluate", str(source), "-o", str(target)]) == 2
+    assert target.read_text() == "precious\n"
+
+
+def test_bad_option_is_one_line_and_exit_2():
+    result = subprocess.run(
+        [sys.executable, "-m", "montecarlo", "evaluate", "x.csv", "-o", "y.csv", "--angles-per-pitch", "two"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in result.stderr
+
+
+def test_reproduce_writes_every_cell(tmp_path, capsys):
+    target = tmp_path / "reproduce.csv"
+    assert main(["reproduce", "-o", str(target)]) == 0
+    rows = read(target)
+    assert len(rows) == 145
+    assert sum(1 for r in rows if r["quantity"] == "dphi_rad") == 50
+    compared = [abs(float(r["relative_error_percent"])) for r in rows if r["relative_error_percent"]]
+    assert len(compared) == 75  # Tables 9, 10 and 13 (z1 = 43) are in this copy
+    fluctuation = [
+        abs(float(r["relative_error_percent"])) for r in rows if r["relative_error_percent"] and r["table"] != "13"
+    ]
+    dphi = [abs(float(r["relative_error_percent"])) for r in rows if r["relative_error_percent"] and r["table"] == "13"]
+    assert max(fluctuation) < 1.0 and max(dphi) < 0.05  # the issue's acceptance limits, in %
+    out = capsys.readouterr().out
+    assert "held back" in out and "largest relative error" in out
