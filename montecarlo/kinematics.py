@@ -146,6 +146,24 @@ class _Contact:
     rate: np.ndarray
 
 
+def _valley(drive: Drive, input_angle: np.ndarray, pin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest lobe root of each pin's nominal contact: its index and ``θ_k − root`` [rad]."""
+    theta_nominal = 2 * np.pi * pin / drive.ring_pins + input_angle / drive.z1
+    valley = np.rint(theta_nominal * drive.z1 / (2 * np.pi))
+    return valley.astype(np.int64), theta_nominal - 2 * np.pi * valley / drive.z1
+
+
+def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, direction: int) -> np.ndarray:
+    """Lobe whose flank ring pin ``pin`` touches when the disc turns in ``direction``.
+
+    The pin sits in the valley around its nearest root; the falling flank of the lobe
+    before that root blocks the lag direction (+1), the rising flank of the lobe after
+    it the lead direction (−1) (MODEL.md §2 lobe numbering).
+    """
+    valley, _ = _valley(drive, input_angle, pin)
+    return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
+
+
 def pin_contact(
     drive: Drive,
     input_angle: np.ndarray,
@@ -181,21 +199,26 @@ def pin_contact(
     SolverError
         If a contact that exists does not converge.
     """
-    z1, n = drive.z1, drive.ring_pins
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
+    lobe = contact_lobe(drive, input_angle, pin, direction)
+    return flank_contact(drive, input_angle, pin, profile_error[case, lobe], direction)
+
+
+def flank_contact(
+    drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
+) -> _Contact:
+    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm]."""
+    z1, n = drive.z1, drive.ring_pins
+    input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
     pin_angle = 2 * np.pi * pin / n
-    theta_nominal = pin_angle + input_angle / z1
-    valley = np.rint(theta_nominal * z1 / (2 * np.pi))
+    valley, signed_offset = _valley(drive, input_angle, pin)
     root = 2 * np.pi * valley / z1
     half = np.pi / z1
-    offset = np.abs(theta_nominal - root)
+    offset = np.abs(signed_offset)
     if direction > 0:  # falling flank of the lobe before the valley
-        lobe = (valley.astype(np.int64) - 1) % z1
         lo, hi, guess = root - half, root, root - offset
     else:  # rising flank of the lobe after it
-        lobe = valley.astype(np.int64) % z1
         lo, hi, guess = root, root + half, root + offset
-    delta = profile_error[case, lobe]
     shape = delta.shape
 
     centre = drive.eccentricity * np.exp(1j * input_angle)  # O2
@@ -292,8 +315,9 @@ def _locate_switches(
     their ``λ`` curves; it is solved by safeguarded Newton and then checked against
     every other pin. An interval where a third pin carries in between is subdivided.
     """
+    grid = np.broadcast_to(grid, envelope.pin.shape)
     case, a = np.nonzero(envelope.pin[:, :-1] != envelope.pin[:, 1:])
-    lo, hi = grid[a], grid[a + 1]
+    lo, hi = grid[case, a], grid[case, a + 1]
     out_pin, in_pin = envelope.pin[case, a], envelope.pin[case, a + 1]
     found: list[tuple[np.ndarray, ...]] = []
     for _ in range(12):
@@ -308,15 +332,22 @@ def _locate_switches(
         phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
         if not converged.all():
             raise SolverError("a carrying-pin switch did not converge")
-        cp = pin_contact(drive, phi, out_pin, profile_error, case, direction)
-        cq = pin_contact(drive, phi, in_pin, profile_error, case, direction)
-        everyone = pin_contact(
-            drive, phi[:, None], np.arange(drive.ring_pins)[None, :], profile_error, case[:, None], direction
-        ).rotation
-        extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
-        tolerance = 1e-13 + 1e-9 * np.abs(cp.rotation)
-        ok = direction * (cp.rotation - extreme) <= tolerance
-        found.append((case[ok], phi[ok], cp.rotation[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
+        # Either side of the switch the outgoing and the incoming pin must carry. The
+        # switch is a crossing of their λ curves, or a jump where the incoming pin's
+        # contact appears at a lobe tip (a lobe with almost no error): then φ2 jumps,
+        # and the two one-sided ratios are still those of the two pins.
+        side = 8 * _ANGLE_TOL * np.maximum(1.0, np.abs(phi))
+        left, right = np.maximum(phi - side, lo), np.minimum(phi + side, hi)
+        cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
+        cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
+        pins = np.arange(drive.ring_pins)[None, :]
+        ok = np.ones(case.shape, bool)
+        for where, carrier in ((left, cp), (right, cq)):
+            everyone = pin_contact(drive, where[:, None], pins, profile_error, case[:, None], direction).rotation
+            extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
+            ok &= direction * (carrier.rotation - extreme) <= 1e-13 + 1e-9 * np.abs(carrier.rotation)
+        peak = np.maximum(cp.rotation, cq.rotation) if direction > 0 else np.minimum(cp.rotation, cq.rotation)
+        found.append((case[ok], phi[ok], peak[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
         if ok.all():
             break
         # A third pin carries inside the interval: split it and look again.
@@ -498,8 +529,9 @@ def solve(
     else:
         grid = np.linspace(0.0, turns * 2 * np.pi, turns * n * angles_per_pitch + 1)
 
-    lag = tooth_envelope(drive, grid, delta, +1)
-    switches = _locate_switches(drive, grid, lag, delta, +1)
+    cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
+    lag = tooth_envelope(drive, cycle_grid, delta, +1)
+    switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
     deviation = np.abs(ratio_deviation(lag.rate, z1)).max(axis=1)
     if switches.case.size:
         at_switch = np.abs(ratio_deviation(switches.rates, z1)).max(axis=1)
@@ -508,7 +540,7 @@ def solve(
     te_max = lag.rotation.max(axis=1)
     if switches.case.size:
         np.maximum.at(te_max, switches.case, switches.rotation)
-    te_min = _refine_min_lag(drive, grid, lag, delta)
+    te_min = _refine_min_lag(drive, cycle_grid, lag, delta)
 
     phi0 = dphi = lost_motion = np.full(s, np.nan)
     if drive.output is not None:
@@ -518,7 +550,14 @@ def solve(
         clearance = clearance + drive.designed_bore_clearance
         phi0 = _phase_a(drive, delta)
         dphi = _phase_b(drive, delta, clearance, phi0) - phi0
-        lost_motion = _lost_motion(drive, delta, clearance, lag, grid, uniform, angles_per_pitch) * ARCMIN_PER_RAD
+        if uniform:
+            lost_motion = _lost_motion_uniform(drive, delta, clearance, lag, grid)
+        else:
+            turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
+            turn_lag = lag if turns == 1 else tooth_envelope(drive, turn, delta, +1)
+            lead = tooth_envelope(drive, turn, delta, -1)
+            lost_motion = _lost_motion(drive, delta, clearance, turn, turn_lag.rotation, lead.rotation)
+        lost_motion = lost_motion * ARCMIN_PER_RAD
 
     return Solution(
         fluctuation_percent=100 * deviation,
@@ -541,9 +580,7 @@ def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) 
 
 def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray) -> np.ndarray:
     """Smallest lag over the cycle: the grid minimum refined by golden section."""
-    a = lag.rotation.argmin(axis=1)
-    spacing = grid[1] - grid[0]  # the cycle is periodic: a bracket may leave the grid
-    lo, hi = grid[a] - spacing, grid[a] + spacing
+    lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1))
     # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
     return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
 
@@ -613,29 +650,69 @@ def _expand(
     raise SolverError("could not bracket the backlash root")
 
 
+def _bracket(grid: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The grid neighbours around index ``a`` of each case's grid ``(S, A)``; the cycle is
+    periodic, so at either end the bracket reaches one spacing beyond the grid."""
+    rows = np.arange(grid.shape[0])
+    last = grid.shape[1] - 1
+    first_step = grid[:, 1] - grid[:, 0]
+    last_step = grid[:, -1] - grid[:, -2]
+    lo = np.where(a > 0, grid[rows, np.maximum(a - 1, 0)], grid[rows, 0] - last_step)
+    hi = np.where(a < last, grid[rows, np.minimum(a + 1, last)], grid[rows, last] + first_step)
+    return lo, hi
+
+
+def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Each case's grid ``(S, A')``: ``grid`` plus points either side of every tip event.
+
+    A pin passing a lobe tip loses its lead contact and gains its lag contact where
+    its circle ``ρ_k(φ1)`` crosses the tip radius ``R + e − δ_j`` (MODEL.md §2); there
+    its ``λ`` jumps. With a lobe of almost no error that new contact can carry at
+    once, for less than a grid step; placing grid points either side of each event
+    makes every such carrier visible to the switch search.
+    """
+    r, e, n, z1 = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins, drive.z1
+    start, stop = float(grid[0]), float(grid[-1])
+    pin_angle = 2 * np.pi * np.arange(n) / n
+    # The pin opposite the eccentric passes a tip at φ1 = α_k + π, once per turn.
+    passes = pin_angle[:, None] + np.pi + 2 * np.pi * np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)[None, :]
+    passes = passes.ravel()  # (P,)
+    theta = pin_angle.repeat(passes.size // n) + passes / z1
+    lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
+    tip_radius = r + e - delta[:, lobe]  # (S, P)
+    cosine = np.clip((r * r + e * e - tip_radius**2) / (2 * r * e), -1.0, 1.0)
+    half_width = np.pi - np.arccos(cosine)  # ρ_k >= tip radius within ± this of the pass
+    events = np.concatenate([passes - half_width, passes + half_width], axis=1)
+    step = 1e-9  # [rad] either side of the event
+    events = np.concatenate([events - step, events + step], axis=1)
+    events = np.where((events > start) & (events < stop), events, start)  # outside: a repeat of the start
+    merged = np.concatenate([np.broadcast_to(grid, (delta.shape[0], grid.size)), events], axis=1)
+    return np.sort(merged, axis=1)
+
+
+def _lost_motion_uniform(
+    drive: Drive, delta: np.ndarray, clearance: np.ndarray, lag_cycle: _Envelope, cycle_grid: np.ndarray
+) -> np.ndarray:
+    """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle."""
+    n = drive.ring_pins
+    turn = np.linspace(0.0, 2 * np.pi, n * (cycle_grid.size - 1) + 1)
+    lag = _tile(lag_cycle.rotation, n)
+    lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
+    return _lost_motion(drive, delta, clearance, np.broadcast_to(turn, lag.shape), lag, lead)
+
+
 def _lost_motion(
-    drive: Drive,
-    delta: np.ndarray,
-    clearance: np.ndarray,
-    lag_cycle: _Envelope,
-    cycle_grid: np.ndarray,
-    uniform: bool,
-    angles_per_pitch: int,
+    drive: Drive, delta: np.ndarray, clearance: np.ndarray, turn: np.ndarray, lag: np.ndarray, lead: np.ndarray
 ) -> np.ndarray:
     """Lost motion at the output, the maximum over one input turn [rad].
 
     At each ``φ1`` the output can reach ``ψ_max`` with the disc at its lag limit and
     ``ψ_min`` with the disc at its lead limit; lost motion is ``ψ_max − ψ_min``: the
     tooth play plus the bore play (MODEL.md §4), without linearising their sum.
+    ``turn`` is each case's grid over one turn ``(S, A)``, ``lag`` and ``lead`` the
+    envelopes on it.
     """
-    z1, n = drive.z1, drive.ring_pins
-    turn = np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1)
-    if uniform:  # λ repeats every pitch: tile the cycle's values
-        lag = _tile(lag_cycle.rotation, n)
-        lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
-    else:
-        lag = lag_cycle.rotation[:, : turn.size]
-        lead = tooth_envelope(drive, turn, delta, -1).rotation
+    z1 = drive.z1
 
     def play(phi: np.ndarray, lag: np.ndarray, lead: np.ndarray) -> np.ndarray:
         nominal = -phi / z1
@@ -643,10 +720,8 @@ def _lost_motion(
             drive, phi, nominal + lead, clearance, -1
         )
 
-    grid_play = play(np.broadcast_to(turn, lag.shape), lag, lead)
-    a = grid_play.argmax(axis=1)
-    spacing = turn[1] - turn[0]
-    lo, hi = turn[a] - spacing, turn[a] + spacing
+    grid_play = play(turn, lag, lead)
+    lo, hi = _bracket(turn, grid_play.argmax(axis=1))
 
     def at(phi: np.ndarray) -> np.ndarray:
         lag_at = tooth_envelope(drive, phi, delta, +1).rotation
