@@ -432,7 +432,8 @@ class Solution:
     Attributes
     ----------
     fluctuation_percent : ndarray (S,)
-        ``100 · max |i/i0 − 1|`` over the cycle [%].
+        ``100 · max |i/i0 − 1|`` over the cycle [%]; ``inf`` where the disc stops or
+        turns back at some angle (after a jump of its angle at a lobe tip).
     te_pp_arcsec : ndarray (S,)
         Peak-to-peak transmission error ``φ2 + φ1/z1`` at the output [arcsec].
     phi0_rad, dphi_rad : ndarray (S,)
@@ -486,7 +487,19 @@ def max_profile_error(drive: Drive) -> float:
 
 def ratio_deviation(rate: np.ndarray, z1: int) -> np.ndarray:
     """``i/i0 − 1`` from ``dλ/dφ1``: ``i/i0 = 1/(1 − z1 dλ/dφ1)`` with ``i0 = −z1`` [-]."""
-    return 1.0 / (1.0 - z1 * rate) - 1.0
+    with np.errstate(divide="ignore"):
+        return 1.0 / (1.0 - z1 * rate) - 1.0
+
+
+def fluctuation_of(rate: np.ndarray, z1: int) -> np.ndarray:
+    """``|i/i0 − 1|`` from ``dλ/dφ1`` [-]; ``inf`` where the disc stands still or turns back.
+
+    With ``dλ/dφ1 >= 1/z1`` the disc's own rotation ``dφ2/dφ1 = dλ/dφ1 − 1/z1`` is not
+    negative: the ratio has passed through its pole, so its fluctuation is unbounded.
+    That happens right after the disc's angle jumps, where a thicker lobe's tip meets
+    a pin (the incoming contact's rate is infinite there).
+    """
+    return np.where(z1 * rate >= 1.0, np.inf, np.abs(ratio_deviation(rate, z1)))
 
 
 def solve(
@@ -532,9 +545,9 @@ def solve(
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
     switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
-    deviation = np.abs(ratio_deviation(lag.rate, z1)).max(axis=1)
+    deviation = fluctuation_of(lag.rate, z1).max(axis=1)
     if switches.case.size:
-        at_switch = np.abs(ratio_deviation(switches.rates, z1)).max(axis=1)
+        at_switch = fluctuation_of(switches.rates, z1).max(axis=1)
         np.maximum.at(deviation, switches.case, at_switch)
 
     te_max = lag.rotation.max(axis=1)

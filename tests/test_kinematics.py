@@ -228,3 +228,27 @@ def test_bad_errors_are_refused():
         solve(drive, [-0.001])
     with pytest.raises(ValueError, match="shape"):
         solve(drive, np.zeros((1, 8)))
+
+
+# Two z1 = 9 discs (m = 1) drawn uniformly in [0, 12.5] µm, each with one lobe of almost
+# no error: there the disc's angle jumps when that lobe's tip meets a pin.
+TIP_IMPACT = np.array(
+    [
+        [8.495057890e-03, 5.026600600e-03, 7.843477160e-03, 4.597555430e-03, 1.462967490e-03,
+         4.709744300e-06, 1.042662100e-02, 1.033398490e-02, 1.627069500e-03],
+        [6.025161670e-03, 8.913846930e-03, 7.187048660e-03, 1.058595790e-02, 6.807944130e-03,
+         1.289190970e-05, 3.047473140e-04, 3.245094730e-03, 4.002985540e-03],
+    ]
+)  # fmt: skip
+
+
+def test_tip_impacts_are_found_at_any_resolution():
+    drive = Drive.from_module(9, 1.0, 0.3, 1.0)
+    results = [solve(drive, TIP_IMPACT, angles_per_pitch=app) for app in (12, 24, 48)]
+    for r in results[1:]:
+        np.testing.assert_allclose(r.fluctuation_percent, results[0].fluctuation_percent, rtol=1e-6)
+        np.testing.assert_allclose(r.te_pp_arcsec, results[0].te_pp_arcsec, rtol=1e-6)
+    # At the jump the incoming contact's rate is infinite: the one-sided ratio is 0
+    # (|i/i0 − 1| = 1) or, where the disc then turns back, unbounded.
+    assert np.all(results[0].fluctuation_percent >= 100.0 - 1e-3)
+    assert np.isinf(results[0].fluctuation_percent[0])
