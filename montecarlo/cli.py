@@ -30,6 +30,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= 10_000_000:
+        raise argparse.ArgumentTypeError(f"must be between 1 and 10,000,000, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must not be negative, got {value}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="montecarlo", description="Tolerance grades for cycloidal drives.")
     parser.add_argument("--version", action="version", version=f"montecarlo {__version__}")
@@ -49,6 +69,17 @@ def _parser() -> argparse.ArgumentParser:
         help="CSV of every cell (default reports/reproduce.csv)",
     )
     reproduce.add_argument("--angles-per-pitch", type=_positive_int, default=48)
+
+    run = commands.add_parser("run", help="run studies (files or folders of *.toml) into report folders")
+    run.add_argument("studies", nargs="+", type=Path, help="study files or folders holding them")
+    run.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default reports/)")
+    run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
+    run.add_argument("--seed", type=_seed, help="random seed (overrides the study)")
+    run.add_argument("--workers", type=_count, default=1, help="worker processes (default 1)")
+    run.add_argument("--force", action="store_true", help="run again over a complete run")
+    run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
+    run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
 
     bench = commands.add_parser("bench", help="measure the solver's speed")
     bench.add_argument("--repeats", type=int, default=3, help="runs of the timed command (default 3)")
@@ -74,6 +105,68 @@ def _reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _study_files(paths: Sequence[Path]) -> list[Path]:
+    from .study import StudyError
+
+    files: list[Path] = []
+    for path in paths:
+        if path.is_dir():
+            found = sorted(path.glob("*.toml"))
+            if not found:
+                raise StudyError(f"{path}: no *.toml study files in this folder")
+            files.extend(found)
+        elif path.exists():
+            files.append(path)
+        else:
+            raise StudyError(f"{path}: no such study file or folder")
+    return files
+
+
+def _run(args: argparse.Namespace) -> int:
+    import logging
+
+    from .report import write_index, write_report
+    from .runner import run_study
+    from .study import load_study
+
+    # Every study is read and checked before any is run: a typo stops the batch at once.
+    studies = [load_study(path) for path in _study_files(args.studies)]
+    names = [s.name for s in studies]
+    if len(set(names)) != len(names):
+        from .study import StudyError
+
+        duplicate = next(n for n in names if names.count(n) > 1)
+        raise StudyError(f"study.name: {duplicate!r} is used by two study files; run folders would collide")
+    log = logging.getLogger("montecarlo")
+    if not args.quiet and not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+    missed = 0
+    for study in studies:
+        if args.samples is not None:
+            study = study.replace(samples=args.samples)
+        if args.seed is not None:
+            study = study.replace(seed=args.seed)
+        result = run_study(
+            study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
+            progress=log.info, report=write_report,
+        )  # fmt: skip
+        chosen = result.summary.get("recommended")
+        if chosen:
+            print(
+                f"{study.name}: IT{chosen['profile_grade']} profile, IT{chosen['bore_grade']} bores, cost "
+                f"{chosen['cost']:.2f}, yield {100 * chosen['yield']:.1f} % (lower bound "
+                f"{100 * chosen['yield_ci_low']:.1f} %) -> {result.folder / 'report.html'}"
+            )
+        else:
+            missed += 1
+            print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
+    write_index(args.out)
+    return 1 if (missed and args.strict) else EXIT_OK
+
+
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench_paper_cells
 
@@ -93,10 +186,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .tolerances import ToleranceError
 
     args = _parser().parse_args(argv)
-    handlers = {"evaluate": _evaluate, "reproduce": _reproduce, "bench": _bench}
+    from .runner import RunRefused
+    from .study import StudyError
+
+    handlers = {"evaluate": _evaluate, "reproduce": _reproduce, "run": _run, "bench": _bench}
     try:
         return handlers[args.command](args)
-    except (CaseError, GeometryError, ToleranceError) as error:
+    except (CaseError, GeometryError, ToleranceError, StudyError, RunRefused) as error:
         print(f"montecarlo: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -1,0 +1,204 @@
+"""The Monte Carlo engine: chunks of samples through the fast solver, checked, summarised.
+
+A chunk is a whole number of random-number blocks (:data:`montecarlo.sampling.BLOCK`) of
+one grade combination. Its samples are solved by the tabulated fast path
+(:class:`montecarlo.perturbation.PerturbationSolver`); a few of them, drawn from the
+chunk's own generator, are solved again by the exact solver and the largest relative
+difference is kept. Everything a chunk returns depends only on the study, the seed and
+the chunk's blocks, so results do not depend on chunk size, order or workers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from statsmodels.stats.proportion import proportion_confint
+
+from .kinematics import solve
+from .perturbation import PerturbationSolver
+from .sampling import BLOCK, block_generator, draw_block
+from .study import Study
+
+METRICS = ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_rad", "dphi_rad")
+CHECK_LIMITS = {"fluctuation_percent": 0.005, "lost_motion_arcmin": 0.001}  # relative, issue 3
+CHECK_SHARE = 0.005  # at least this share of the samples, and at least CHECK_MINIMUM per run
+CHECK_MINIMUM = 20
+
+
+class CheckError(RuntimeError):
+    """The fast path disagreed with the exact solver beyond its stated accuracy."""
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Blocks ``first .. first + blocks − 1`` of one grade combination."""
+
+    profile_grade: int
+    bore_grade: int
+    first: int
+    blocks: int
+    samples: int  # samples in this chunk (the last chunk of a combination may be short)
+
+    @property
+    def key(self) -> str:
+        return f"IT{self.profile_grade}-IT{self.bore_grade}-{self.first:06d}"
+
+
+def plan(study: Study, chunk_samples: int = 5 * BLOCK) -> list[Chunk]:
+    """All chunks of a study, combination by combination, ``chunk_samples`` rounded to blocks."""
+    blocks_per_chunk = max(1, round(chunk_samples / BLOCK))
+    total_blocks = math.ceil(study.samples / BLOCK)
+    chunks = []
+    for pg in study.profile_grades:
+        for bg in study.bore_grades:
+            for first in range(0, total_blocks, blocks_per_chunk):
+                blocks = min(blocks_per_chunk, total_blocks - first)
+                samples = min(study.samples, (first + blocks) * BLOCK) - first * BLOCK
+                chunks.append(Chunk(pg, bg, first, blocks, samples))
+    return chunks
+
+
+def checks_per_chunk(study: Study, chunk: Chunk) -> int:
+    """Samples of this chunk re-solved exactly: its share of max(20, 0.5 %) of the run."""
+    total = study.samples * len(study.profile_grades) * len(study.bore_grades)
+    wanted = max(CHECK_MINIMUM, math.ceil(CHECK_SHARE * total))
+    return min(chunk.samples, max(1, math.ceil(wanted * chunk.samples / total)))
+
+
+def fast_solver(study: Study) -> PerturbationSolver:
+    """The study's fast solver (tables for its drive and its largest profile error)."""
+    n = study.drive.ring_pins
+    return PerturbationSolver(study.drive, study.profile_limit, angles_per_pitch=max(32, math.ceil(1024 / n)))
+
+
+def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[pd.DataFrame, dict]:
+    """Sample, solve and check one chunk.
+
+    Returns
+    -------
+    samples : pandas.DataFrame
+        One row per sample: ``sample`` (id within its combination), the grades, the
+        sampled ``profile_error_mm`` (z1 values, lobe order) and ``bore_error_mm`` (one
+        per bore, bore order), the metrics, ``exact`` (solved by the exact solver) and
+        ``passed``.
+    check : dict
+        Samples re-solved and the largest relative difference per checked metric.
+    """
+    drive = study.drive
+    profile_zone, bore_zone = study.zones(chunk.profile_grade, chunk.bore_grade)
+    bores = drive.output.output_pins if drive.output is not None else 0
+    profiles, clearances, ids = [], [], []
+    for block in range(chunk.first, chunk.first + chunk.blocks):
+        generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block)
+        errors = draw_block(
+            generator, BLOCK, drive.z1, bores, profile_zone, bore_zone, study.profile_distribution,
+            study.bore_distribution, study.tooth_to_tooth, study.profile_modification,
+        )  # fmt: skip
+        profiles.append(errors.profile)
+        clearances.append(errors.bore)
+        ids.append(block * BLOCK + np.arange(BLOCK))
+    profile = np.concatenate(profiles)[: chunk.samples]
+    clearance = np.concatenate(clearances)[: chunk.samples]
+    sample = np.concatenate(ids)[: chunk.samples]
+
+    designed = drive.designed_bore_clearance
+    result = solver.solve(profile, clearance + designed if bores else None)
+
+    # The run-time check: a few samples again through the exact solver.
+    check_generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, 10**9 + chunk.first)
+    count = checks_per_chunk(study, chunk)
+    rows = np.sort(check_generator.choice(chunk.samples, size=count, replace=False))
+    exact = solve(drive, profile[rows], clearance[rows] if bores else None)
+    check = {"samples": int(count)}
+    for name, limit in CHECK_LIMITS.items():
+        fast, reference = result[name][rows], getattr(exact, name)
+        both = np.isfinite(fast) & np.isfinite(reference)
+        agree = np.array_equal(np.isinf(fast), np.isinf(reference))
+        difference = float(np.max(np.abs(fast[both] / reference[both] - 1), initial=0.0)) if both.any() else 0.0
+        if not agree:
+            difference = math.inf
+        check[name] = difference
+        if bores == 0 and name == "lost_motion_arcmin":
+            continue
+        if difference > limit:
+            raise CheckError(
+                f"fast path off by {100 * difference:.3g} % in {name} (limit {100 * limit:g} %) for "
+                f"IT{chunk.profile_grade}/IT{chunk.bore_grade}, samples {sample[rows].tolist()[:5]}"
+            )
+
+    frame = pd.DataFrame(
+        {
+            "sample": sample,
+            "profile_grade": chunk.profile_grade,
+            "bore_grade": chunk.bore_grade,
+            "profile_error_mm": list(profile),
+            "bore_error_mm": list(clearance),
+            **{name: result[name] for name in METRICS},
+            "exact": result["exact"],
+        }
+    )
+    frame["passed"] = passes(study, frame)
+    return frame, check
+
+
+def passes(study: Study, frame: pd.DataFrame) -> np.ndarray:
+    """Whether each sample meets the study's limits."""
+    ok = frame["fluctuation_percent"].to_numpy() <= study.limits.fluctuation_percent
+    if study.limits.lost_motion_arcmin is not None:
+        ok &= frame["lost_motion_arcmin"].to_numpy() <= study.limits.lost_motion_arcmin
+    return ok
+
+
+def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
+    """Per grade combination: yield with its Wilson interval, quantiles, worst sample, cost."""
+    alpha = 1.0 - study.limits.confidence
+    cells = []
+    for (pg, bg), group in samples.groupby(["profile_grade", "bore_grade"], sort=True):
+        n = len(group)
+        passed = int(group["passed"].sum())
+        low, high = proportion_confint(passed, n, alpha=alpha, method="wilson")
+        cell = {
+            "profile_grade": int(pg),
+            "bore_grade": int(bg),
+            "samples": n,
+            "passed": passed,
+            "yield": passed / n,
+            "yield_ci_low": float(low),
+            "yield_ci_high": float(high),
+            "cost": study.cost(int(pg), int(bg)),
+            "exact_share": float(group["exact"].mean()),
+        }
+        for name in ("fluctuation_percent", "lost_motion_arcmin", "te_pp_arcsec"):
+            values = group[name].to_numpy()
+            if np.all(np.isnan(values)):
+                cell.update({f"{name}_p50": None, f"{name}_p95": None, f"{name}_max": None})
+                continue
+            cell[f"{name}_p50"] = float(np.nanquantile(values, 0.5))
+            cell[f"{name}_p95"] = float(np.nanquantile(values, 0.95))
+            cell[f"{name}_max"] = float(np.nanmax(values))
+        worst = group["fluctuation_percent"].to_numpy()
+        cell["worst_sample"] = int(group["sample"].to_numpy()[np.argmax(np.nan_to_num(worst, posinf=np.inf))])
+        cells.append(cell)
+    return cells
+
+
+def recommend(study: Study, cells: list[dict]) -> tuple[dict | None, str | None]:
+    """The cheapest combination whose lower confidence bound on yield reaches the target.
+
+    Ties in cost go to the higher lower bound, then to the coarser grades.
+    """
+    feasible = [c for c in cells if c["yield_ci_low"] >= study.limits.target_yield]
+    if not feasible:
+        best = max(cells, key=lambda c: c["yield_ci_low"])
+        return None, (
+            f"no combination reaches a yield of {study.limits.target_yield:.1%} at {study.limits.confidence:.0%} "
+            f"confidence; the best is IT{best['profile_grade']}/IT{best['bore_grade']} with a lower bound of "
+            f"{best['yield_ci_low']:.1%}"
+        )
+    chosen = min(feasible, key=lambda c: (c["cost"], -c["yield_ci_low"], -c["profile_grade"], -c["bore_grade"]))
+    return {
+        k: chosen[k] for k in ("profile_grade", "bore_grade", "cost", "yield", "yield_ci_low", "yield_ci_high")
+    }, None

@@ -1,0 +1,311 @@
+"""Running studies: run folders, checkpoints, resume, locks and the files of a run.
+
+A run of study ``name`` lives in ``<out>/<name>/``::
+
+    study.toml          copy of the study file
+    chunks/*.parquet    one checkpoint per chunk, written atomically (temporary, rename)
+    samples.parquet     every sample (errors and metrics)
+    results.parquet     one row per grade combination
+    summary.json        the answer (see :func:`summary`)
+    provenance.json     version, git commit, seed, study hash, timings, solver check
+    report.html, report.pdf
+
+A run killed at any point resumes from its checkpoints with the same command and ends
+with the same files as an uninterrupted run. A run folder is locked while a run is in
+it; a complete run is not overwritten without ``force``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pandas as pd
+
+from . import __version__
+from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
+from .study import Study
+
+
+class RunRefused(RuntimeError):
+    """The run folder is locked by another run, or holds a complete run (without force)."""
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(temporary))
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file atomically."""
+    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+def write_parquet(path: Path, frame: pd.DataFrame) -> None:
+    """Write a Parquet file atomically."""
+    _atomic_write(path, lambda p: frame.to_parquet(p, index=False))
+
+
+class Lock:
+    """An exclusive lock file holding the PID; a lock left by a dead process is taken over."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self) -> Lock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                if self._holder_alive():
+                    raise RunRefused(f"{self.path.parent}: another run is in progress (lock {self.path})") from None
+                self.path.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return self
+        raise RunRefused(f"{self.path.parent}: could not take the lock {self.path}")
+
+    def _holder_alive(self) -> bool:
+        try:
+            pid = int(self.path.read_text().strip())
+        except (OSError, ValueError):
+            return False
+        if pid == os.getpid():
+            return True
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def __exit__(self, *exc) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout the package runs from, if it is one."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+@dataclass
+class RunResult:
+    folder: Path
+    summary: dict
+    skipped: bool = False
+
+
+def is_complete(folder: Path) -> bool:
+    try:
+        return json.loads((folder / "provenance.json").read_text())["status"] == "complete"
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def inputs_digest(study: Study) -> str:
+    """What decides a run's numbers: the study text and the code version."""
+    import hashlib
+
+    return hashlib.sha256(f"{study.digest}\n{__version__}\n{study.seed}\n{study.samples}".encode()).hexdigest()
+
+
+# One fast solver per worker process, built on first use.
+_WORKER_SOLVER: dict = {}
+
+
+def _solve_chunk(study: Study, chunk: Chunk):
+    key = (study.drive, study.profile_limit)
+    if key not in _WORKER_SOLVER:
+        _WORKER_SOLVER.clear()
+        _WORKER_SOLVER[key] = fast_solver(study)
+    return run_chunk(study, _WORKER_SOLVER[key], chunk)
+
+
+def run_study(
+    study: Study,
+    out: Path,
+    *,
+    workers: int = 1,
+    force: bool = False,
+    if_changed: bool = False,
+    chunk_samples: int = 2500,
+    progress: Callable[[str], None] | None = None,
+    report: Callable[[Path], None] | None = None,
+) -> RunResult:
+    """Run (or resume) a study into ``out/<name>/``.
+
+    Raises
+    ------
+    RunRefused
+        Another run holds the folder, or a complete run is there and neither ``force``
+        nor ``if_changed`` was given.
+    """
+    folder = out / study.name
+    say = progress or (lambda message: None)
+    with Lock(folder / ".lock"):
+        if is_complete(folder):
+            previous = json.loads((folder / "provenance.json").read_text())
+            if if_changed and previous.get("inputs") == inputs_digest(study):
+                say(f"{study.name}: unchanged since its complete run of {previous.get('finished')}; skipped")
+                return RunResult(folder, json.loads((folder / "summary.json").read_text()), skipped=True)
+            if not force and not if_changed:
+                raise RunRefused(f"{folder}: holds a complete run of this study; use --force to run it again")
+        checkpoints = folder / "chunks"
+        stamp = folder / "run.json"
+        identity = {"inputs": inputs_digest(study), "study": study.digest, "seed": study.seed, "samples": study.samples}
+        if checkpoints.exists():
+            try:
+                previous = json.loads(stamp.read_text())
+            except (OSError, ValueError):
+                previous = None
+            if previous != identity or force or is_complete(folder):
+                shutil.rmtree(checkpoints)  # another study, seed or size: start afresh
+        checkpoints.mkdir(parents=True, exist_ok=True)
+        write_text(stamp, json.dumps(identity, indent=2))
+        write_text(folder / "study.toml", study.text)
+        (folder / "provenance.json").unlink(missing_ok=True)
+
+        started = time.time()
+        chunks = plan(study, chunk_samples)
+        todo = [c for c in chunks if not (checkpoints / f"{c.key}.parquet").exists()]
+        done_before = len(chunks) - len(todo)
+        if done_before:
+            say(f"{study.name}: resuming, {done_before} of {len(chunks)} chunks already done")
+        checks: dict[str, dict] = {}
+        for path in checkpoints.glob("*.check.json"):
+            checks[path.name.removesuffix(".check.json")] = json.loads(path.read_text())
+
+        def store(chunk: Chunk, frame: pd.DataFrame, check: dict) -> None:
+            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)
+            write_text(checkpoints / f"{chunk.key}.check.json", json.dumps(check))
+            checks[chunk.key] = check
+
+        total = sum(c.samples for c in chunks)
+        done = sum(c.samples for c in chunks if c not in todo)
+        clock = time.time()
+        computed = 0
+
+        def tick(chunk: Chunk) -> None:
+            nonlocal done, computed
+            done += chunk.samples
+            computed += chunk.samples
+            rate = computed / max(time.time() - clock, 1e-9)
+            eta = (total - done) / rate if rate > 0 else float("inf")
+            say(
+                f"{study.name}: IT{chunk.profile_grade}/IT{chunk.bore_grade} "
+                f"{done:,}/{total:,} samples, {rate:,.0f} samples/s, ETA {eta:,.0f} s"
+            )
+
+        if workers > 1 and len(todo) > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_solve_chunk, study, chunk): chunk for chunk in todo}
+                for future in futures:  # in plan order: checkpoints are written as results come
+                    frame, check = future.result()
+                    store(futures[future], frame, check)
+                    tick(futures[future])
+        else:
+            solver = fast_solver(study) if todo else None
+            for chunk in todo:
+                frame, check = run_chunk(study, solver, chunk)
+                store(chunk, frame, check)
+                tick(chunk)
+
+        samples = pd.concat([pd.read_parquet(checkpoints / f"{c.key}.parquet") for c in chunks], ignore_index=True)
+        samples = samples.sort_values(["profile_grade", "bore_grade", "sample"], kind="stable", ignore_index=True)
+        cells = summarise(study, samples)
+        chosen, reason = recommend(study, cells)
+        result = summary(study, cells, chosen, reason)
+        write_parquet(folder / "samples.parquet", samples)
+        write_parquet(folder / "results.parquet", pd.DataFrame(cells))
+        write_text(folder / "summary.json", json.dumps(result, indent=2, allow_nan=False, default=_json_default))
+        finished = time.time()
+        discrepancy = {
+            name: max((c.get(name, 0.0) for c in checks.values()), default=0.0)
+            for name in ("fluctuation_percent", "lost_motion_arcmin")
+        }
+        provenance = {
+            "status": "complete",
+            "package_version": __version__,
+            "git_commit": git_commit(),
+            "python": sys.version.split()[0],
+            "study": study.name,
+            "study_file": str(study.path),
+            "study_sha256": study.digest,
+            "inputs": inputs_digest(study),
+            "seed": study.seed,
+            "samples_per_combination": study.samples,
+            "started": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),
+            "finished": datetime.fromtimestamp(finished, UTC).isoformat(timespec="seconds"),
+            "wall_time_s": round(finished - started, 2),
+            "chunks": len(chunks),
+            "chunks_resumed": done_before,
+            "workers": workers,
+            "solver_check": {
+                "samples": sum(c.get("samples", 0) for c in checks.values()),
+                "largest_relative_difference": discrepancy,
+            },
+        }
+        if report is not None:
+            report(folder)
+        write_text(folder / "provenance.json", json.dumps(provenance, indent=2, default=_json_default))
+        return RunResult(folder, result)
+
+
+def _json_default(value):
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _finite(value):
+    if isinstance(value, float) and value != value:
+        return None
+    if isinstance(value, float) and value in (float("inf"), float("-inf")):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+def summary(study: Study, cells: list[dict], chosen: dict | None, reason: str | None) -> dict:
+    """``summary.json``: the study, its cells and the recommendation (or why there is none)."""
+    return {
+        "study": study.name,
+        "title": study.title,
+        "seed": study.seed,
+        "samples": study.samples,
+        "limits": {
+            "fluctuation_percent": study.limits.fluctuation_percent,
+            "lost_motion_arcmin": study.limits.lost_motion_arcmin,
+            "target_yield": study.limits.target_yield,
+            "confidence": study.limits.confidence,
+        },
+        "yield_interval": {"method": "wilson", "confidence": study.limits.confidence},
+        "cells": [{k: _finite(v) for k, v in cell.items()} for cell in cells],
+        "recommended": chosen,
+        **({"reason": reason} if chosen is None else {}),
+    }

@@ -1,0 +1,1 @@
+"""HTML templates of the reports (installed as ``montecarlo.templates``)."""
