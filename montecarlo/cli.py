@@ -76,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
     run.add_argument("--seed", type=_seed, help="random seed (overrides the study)")
     run.add_argument("--workers", type=_count, default=1, help="worker processes (default 1)")
+    run.add_argument("--chunk-samples", type=_count, default=2500, help="samples per checkpoint (default 2500)")
     run.add_argument("--force", action="store_true", help="run again over a complete run")
     run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
     run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
@@ -151,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
             study = study.replace(seed=args.seed)
         result = run_study(
             study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
-            progress=log.info, report=write_report,
+            chunk_samples=args.chunk_samples, progress=log.info, report=write_report,
         )  # fmt: skip
         chosen = result.summary.get("recommended")
         if chosen:

@@ -117,7 +117,11 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
         fast, reference = result[name][rows], getattr(exact, name)
         both = np.isfinite(fast) & np.isfinite(reference)
         agree = np.array_equal(np.isinf(fast), np.isinf(reference))
-        difference = float(np.max(np.abs(fast[both] / reference[both] - 1), initial=0.0)) if both.any() else 0.0
+        # Relative; an absolute difference below 1e-4 (% of ratio, or arcmin) counts as
+        # agreement: near zero error both figures are round-off, far below any limit.
+        gap = np.abs(fast[both] - reference[both])
+        relative = np.where(gap < 1e-4, 0.0, gap / np.maximum(np.abs(reference[both]), 1e-300))
+        difference = float(np.max(relative, initial=0.0))
         if not agree:
             difference = math.inf
         check[name] = difference

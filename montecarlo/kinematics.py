@@ -251,6 +251,12 @@ def flank_contact(
     # At an exact root or tip (possible only with δ = 0) the conjugate value holds.
     dtheta = np.where(np.isfinite(dtheta), dtheta, 1.0 / z1)
     rate = _cross(v, dv) / rho2 - _cross(g, dg) / np.abs(g) ** 2 * dtheta + 1.0 / z1
+    # A pin on its own flank of an error-free lobe is the conjugate contact: λ ≡ 0. Said
+    # exactly, because near a root or a tip the quotient above is 0/0 in floating point.
+    own = (signed_offset < 0) if direction > 0 else (signed_offset > 0)
+    conjugate = own & (delta == 0)
+    rotation = np.where(conjugate, 0.0, rotation)
+    rate = np.where(conjugate, 0.0, rate)
     sentinel = np.inf if direction > 0 else -np.inf
     return _Contact(np.where(exists, rotation, sentinel), np.where(exists, rate, 0.0))
 

@@ -97,6 +97,7 @@ class PerturbationSolver:
             raise ValueError("profile_limit must be positive")
         self.drive = drive
         self.profile_limit = float(profile_limit)
+        self.angles_per_pitch = angles_per_pitch
         count = drive.ring_pins * angles_per_pitch
         # Grid point i at (i − 1/2) h, from −h/2 to 2π + h/2: half a step off the pitch
         # points, so no grid point puts a pin exactly on a lobe root (where the rate at zero
@@ -110,29 +111,68 @@ class PerturbationSolver:
     # ----------------------------------------------------------------- tables
 
     def _build(self, direction: int) -> _Table:
+        """Fit every pin over the first pitch, then lay the fits over the whole turn.
+
+        The drive repeats itself one pitch on: at ``φ1 + 2π/N`` pin ``k + 1`` is where pin
+        ``k`` was at ``φ1``, one lobe further on (the whole picture turned by ``2π/N``),
+        with the same ``λ(δ)``. So one pitch of fits serves every pitch of the turn.
+        """
         drive, limit = self.drive, self.profile_limit
-        a, k = self.grid.size, drive.ring_pins
-        angle = np.broadcast_to(self.grid[:, None], (a, k))
+        n = drive.ring_pins
+        per_pitch = self.angles_per_pitch
+        base = self._fit(self.grid[:per_pitch], direction)
+
+        rows = np.arange(self.grid.size)
+        b, m = rows % per_pitch, rows // per_pitch
+        pins = np.arange(n)
+        source = (pins[None, :] - m[:, None]) % n  # base pin of (row, pin)
+
+        def lay(x: np.ndarray) -> np.ndarray:
+            return x[b[:, None], source]
+
+        # Keep the contacts that can carry: λ at zero error within the extreme carrier λ
+        # possible inside the zone (a contact's λ grows with its lobe's error), and their
+        # grid neighbours (a carrier is interpolated to the next grid point).
+        floor, at_limit, exists_at_limit = lay(base["floor"]), lay(base["at_limit"]), lay(base["exists_at_limit"])
+        bound = np.where(exists_at_limit, at_limit, direction * np.inf)
+        bound = bound.min(axis=1) if direction > 0 else bound.max(axis=1)
+        alive = lay(base["tip_gap"]) > 1e-12
+        keep = alive & (direction * (floor - bound[:, None]) <= 1e-15)
+        keep[1:] |= keep[:-1]
+        keep[:-1] |= keep[1:].copy()
+        keep &= alive
+        width = int(keep.sum(axis=1).max())
+        order = np.argsort(~keep, axis=1, kind="stable")[:, :width]  # kept pins first
+        kept = np.take_along_axis(keep, order, 1)
+        order = np.where(kept, order, order[:, :1])  # padding repeats the first kept contact
+        base_pin = np.take_along_axis(source, order, 1)
+        at = (b[:, None], base_pin)
+        angle = np.broadcast_to(self.grid[:, None], order.shape)
+        return _Table(
+            pin=order,
+            lobe=contact_lobe(drive, angle, order, direction),
+            alpha=base["alpha"][at],
+            beta=base["beta"][at],
+            low=base["low"][at],
+            span=base["span"][at],
+            tip=base["tip"][at],
+            rotation=base["rotation"][at],
+            rate=base["rate"][at],
+            curvature=base["curvature"][at],
+            trusted=kept & (base["error"][at] <= _RELIABLE),
+            fit_error=np.where(kept, base["error"][at], 0.0),
+        )
+
+    def _fit(self, angles: np.ndarray, direction: int) -> dict[str, np.ndarray]:
+        """Polynomial fits of every pin's contact at ``angles`` ``(A,)``: arrays ``(A, K, ...)``."""
+        drive, limit = self.drive, self.profile_limit
+        a, k = angles.size, drive.ring_pins
+        angle = np.broadcast_to(angles[:, None], (a, k))
         pin = np.broadcast_to(np.arange(k)[None, :], (a, k))
         rho = np.abs(drive.pin_circle_radius * np.exp(2j * np.pi * pin / k) - drive.eccentricity * np.exp(1j * angle))
         # The flank reaches radius R + e − δ at its tip: the pin touches while δ <= that gap.
         tip_gap = drive.pin_circle_radius + drive.eccentricity - rho
-
-        # Keep the contacts that can carry: λ at zero error within the extreme carrier λ
-        # possible inside the zone (a contact's λ grows with its lobe's error).
         ends = flank_contact(drive, angle[..., None], pin[..., None], np.array([0.0, limit]), direction)
-        floor, at_limit = ends.rotation[..., 0], ends.rotation[..., 1]
-        bound = at_limit.min(axis=1) if direction > 0 else at_limit.max(axis=1)
-        keep = (tip_gap > 1e-12) & (direction * (floor - bound[:, None]) <= 1e-15)
-        # A carrier is interpolated to its neighbouring grid points: keep it there too.
-        keep = (keep | np.roll(keep, 1, axis=0) | np.roll(keep, -1, axis=0)) & (tip_gap > 1e-12)
-        width = int(keep.sum(axis=1).max())
-        order = np.argsort(~keep, axis=1, kind="stable")[:, :width]  # kept pins first
-        kept = np.take_along_axis(keep, order, 1)
-        first = order[:, :1]
-        order = np.where(kept, order, first)  # padding repeats the first kept contact
-        angle, pin, tip_gap = angle[:, :width], np.take_along_axis(pin, order, 1), np.take_along_axis(tip_gap, order, 1)
-
         # Near a lobe root the pin-centre curve is a parabola, |Γ| ≈ R − e − δ + c (θ − root)²,
         # so a pin at offset u from the root touches at |θ − root| = sqrt(u² + δ/c): λ is
         # analytic in x = sqrt(u² + δ/c) on both flanks. Within twice the zone of a lobe tip
@@ -182,20 +222,15 @@ class PerturbationSolver:
             value_error = np.abs(_horner(rotation[..., None, :], unit_middle) - check_value) / value_scale
             rate_error = np.abs(_horner(rate[..., None, :], unit_middle) - check_rate) / rate_scale
         error = np.nan_to_num(np.maximum(value_error, rate_error), nan=np.inf).max(axis=-1)
-        return _Table(
-            pin=pin,
-            lobe=contact_lobe(drive, np.broadcast_to(self.grid[:, None], pin.shape), pin, direction),
-            alpha=alpha,
-            beta=beta,
-            low=low,
-            span=span,
-            tip=tip,
-            rotation=rotation,
-            rate=rate,
-            curvature=curvature,
-            trusted=kept & (error <= _RELIABLE),
-            fit_error=np.where(kept, error, 0.0),
-        )
+        return {
+            "floor": ends.rotation[..., 0],
+            "at_limit": ends.rotation[..., 1],
+            "exists_at_limit": tip_gap >= limit,
+            "tip_gap": tip_gap,
+            "alpha": alpha, "beta": beta, "low": low, "span": span, "tip": tip,
+            "rotation": rotation, "rate": rate, "curvature": curvature,
+            "error": np.where(tip_gap > 1e-12, error, np.inf),
+        }  # fmt: skip
 
     # ----------------------------------------------------------------- evaluation
 

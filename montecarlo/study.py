@@ -235,9 +235,15 @@ def load_study(path: str | Path) -> Study:
     if drive.output is not None:
         for grade in bore_grades:
             try:
-                bore_zone(drive, grade)
+                zone = bore_zone(drive, grade)
             except ToleranceError as error:
                 raise reader.fail("tolerances.bore_grades", str(error)) from None
+            if zone >= drive.eccentricity / 2:
+                raise reader.fail(
+                    "tolerances.bore_grades",
+                    f"IT{grade} allows {zone * 1000:g} µm of bore clearance, not small against the eccentricity "
+                    f"{drive.eccentricity:g} mm (the model needs less than half of it)",
+                )
     profile_distribution = _distribution(reader, tol, "distribution", "empirical_profile", path)
     bore_distribution = _distribution(reader, tol, "bore_distribution", "empirical_bore", path, tol.get("distribution"))
     share = reader.number(tol, "tolerances", "tooth_to_tooth", positive=False, default=1.0)

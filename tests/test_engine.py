@@ -1,0 +1,118 @@
+"""The Monte Carlo engine: against the exact solver, yields and their intervals, determinism."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from montecarlo.engine import Chunk, fast_solver, passes, plan, recommend, run_chunk, summarise
+from montecarlo.geometry import Drive
+from montecarlo.kinematics import solve
+from montecarlo.perturbation import PerturbationSolver
+from montecarlo.reproduce import table1_drive
+from montecarlo.sampling import Distribution
+from montecarlo.study import load_study
+from studies import write_study
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    return load_study(write_study(tmp_path_factory.mktemp("study")))
+
+
+@pytest.fixture(scope="module")
+def small_solver(small):
+    return fast_solver(small)
+
+
+def test_worst_distribution_reproduces_the_uniform_exact_case(small, small_solver):
+    worst = small.replace(profile_distribution=Distribution("worst"), bore_distribution=Distribution("worst"))
+    frame, _ = run_chunk(worst, small_solver, Chunk(8, 7, 0, 1, 50))
+    delta, bore = worst.zones(8, 7)
+    exact = solve(worst.drive, [delta], [bore])
+    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_rad", "dphi_rad"):
+        np.testing.assert_allclose(frame[name], getattr(exact, name)[0], rtol=1e-6, err_msg=name)
+
+
+def test_zero_width_zone_gives_yield_one(small, small_solver, monkeypatch):
+    monkeypatch.setattr(type(small), "zones", lambda self, p, b: (0.0, 0.0))
+    frame, _ = run_chunk(small, small_solver, Chunk(6, 7, 0, 1, 100))
+    assert frame["passed"].all()
+    assert summarise(small, frame)[0]["yield"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("drive", "zone", "bores"),
+    [
+        (Drive.from_module(9, 1.0, 0.3, 1.0), 0.0045, 0.0),  # small z1, IT6
+        (table1_drive(43), 0.0125, 0.0105),  # the seed's Table 1 drive, IT6 / IT7
+        (Drive.from_module(117, 1.0, 0.3, 1.0), 0.011, 0.0),  # large z1, IT6
+    ],
+)
+def test_fast_path_matches_the_exact_solver(drive, zone, bores):
+    rng = np.random.default_rng(21)
+    profile = rng.uniform(0, zone, (8, drive.z1))
+    clearance = rng.uniform(0, bores, (8, drive.output.output_pins)) if drive.output else None
+    fast = PerturbationSolver(drive, zone, angles_per_pitch=max(32, int(np.ceil(1024 / drive.ring_pins))))
+    result = fast.solve(profile, clearance)
+    exact = solve(drive, profile, clearance)
+    # The issue's accuracy: fluctuation within 0.5 %, lost motion within 0.1 %.
+    np.testing.assert_allclose(result["fluctuation_percent"], exact.fluctuation_percent, rtol=5e-3)
+    if drive.output:
+        np.testing.assert_allclose(result["lost_motion_arcmin"], exact.lost_motion_arcmin, rtol=1e-3)
+        np.testing.assert_allclose(result["dphi_rad"], exact.dphi_rad, rtol=1e-4)
+
+
+def test_wilson_interval_covers_a_known_yield_at_its_rate(small):
+    # A synthetic pass/fail with p = 0.9: over 400 seeds the 95 % interval should hold p
+    # about 95 % of the time (binomial error of that rate over 400 runs: ±2.2 %).
+    p, n, runs = 0.9, 200, 400
+    rng = np.random.default_rng(5)
+    covered = 0
+    for _ in range(runs):
+        passed = rng.random(n) < p
+        frame = pd.DataFrame(
+            {"profile_grade": 6, "bore_grade": 7, "sample": np.arange(n), "passed": passed, "exact": False,
+             "fluctuation_percent": 1.0, "lost_motion_arcmin": 1.0, "te_pp_arcsec": 1.0}
+        )  # fmt: skip
+        cell = summarise(small, frame)[0]
+        covered += cell["yield_ci_low"] <= p <= cell["yield_ci_high"]
+    assert 0.95 - 3 * 0.011 <= covered / runs <= 0.95 + 3 * 0.011
+
+
+def test_cheapest_combination_rule(small):
+    def cell(pg, bg, cost, low):
+        return {"profile_grade": pg, "bore_grade": bg, "cost": cost, "yield": low, "yield_ci_low": low,
+                "yield_ci_high": low}  # fmt: skip
+
+    target = small.limits.target_yield  # 0.5
+    cells = [cell(6, 7, 3.0, 0.9), cell(8, 7, 2.0, 0.6), cell(9, 7, 1.0, 0.4)]
+    chosen, reason = recommend(small, cells)
+    assert (chosen["profile_grade"], reason) == (8, None)
+    # A tie in cost goes to the higher lower bound, then to the coarser grades.
+    tie = [cell(6, 7, 2.0, 0.7), cell(8, 7, 2.0, 0.6)]
+    assert recommend(small, tie)[0]["profile_grade"] == 6
+    tie = [cell(6, 7, 2.0, 0.6), cell(8, 7, 2.0, 0.6)]
+    assert recommend(small, tie)[0]["profile_grade"] == 8
+    none, why = recommend(small, [cell(9, 7, 1.0, target - 0.1)])
+    assert none is None and "no combination" in why
+
+
+def test_plan_covers_every_sample_once(small):
+    chunks = plan(small.replace(samples=1234), chunk_samples=500)
+    for pg in small.profile_grades:
+        mine = [c for c in chunks if c.profile_grade == pg]
+        assert sum(c.samples for c in mine) == 1234
+
+
+def test_chunk_size_does_not_change_the_samples(small, small_solver):
+    study = small.replace(samples=1000)
+    one = run_chunk(study, small_solver, Chunk(6, 7, 0, 2, 1000))[0]
+    halves = pd.concat(
+        [
+            run_chunk(study, small_solver, Chunk(6, 7, 0, 1, 500))[0],
+            run_chunk(study, small_solver, Chunk(6, 7, 1, 1, 500))[0],
+        ],
+        ignore_index=True,
+    )
+    pd.testing.assert_frame_equal(one, halves)
+    assert passes(study, one).dtype == bool

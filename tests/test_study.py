@@ -1,0 +1,79 @@
+"""Study files: a corpus of bad ones, each refused with one line, exit 2 and nothing written."""
+
+import subprocess
+import sys
+
+import pytest
+
+from montecarlo.study import default_cost, load_study
+from studies import SMALL, write_study
+
+
+def test_small_study_loads(tmp_path):
+    study = load_study(write_study(tmp_path))
+    assert study.name == "small" and study.drive.z1 == 25
+    assert study.profile_grades == (6, 8) and study.bore_grades == (7,)
+    assert study.cost(6, 7) == pytest.approx(default_cost(6) + default_cost(7))
+    assert default_cost(9) == 1.0 and default_cost(7) == pytest.approx(2.0)
+
+
+BAD = [
+    ("samples = 600", "samples = 0", "study.samples"),
+    ("samples = 600", "samples = 100000000000", "study.samples"),
+    ("samples = 600", 'samples = "600"', "study.samples"),
+    ("seed = 7", "seed = -1", "study.seed"),
+    ('name = "small"', 'name = "../etc"', "study.name"),
+    ('name = "small"', 'name = "a/b"', "study.name"),
+    ('title = "Small test drive"', 'title = "x"\ncolour = "red"', "study.colour"),
+    ("[limits]", "[limitz]", "limitz"),
+    ("z1 = 25", "z1 = 25.5", "drive.z1"),
+    ("module_mm = 2.0", "module_mm = -2.0", "drive.module_mm"),
+    ("module_mm = 2.0", "module_mm = nan", "drive.module_mm"),
+    ("module_mm = 2.0", "module_mm = 0.0", "drive.module_mm"),
+    ("pin_factor = 1.0", "pin_factor = 1.9", "drive.pin_factor"),  # undercut
+    ("bore_diameter_mm = 9.4", "bore_diameter_mm = 8.5", "drive.bore_diameter_mm"),
+    ("bore_diameter_mm = 9.4", "", "drive.bore_diameter_mm"),
+    ("profile_grades = [6, 8]", "profile_grades = [6, 19]", "tolerances.profile_grades"),
+    ("profile_grades = [6, 8]", "profile_grades = []", "tolerances.profile_grades"),
+    ("profile_grades = [6, 8]", 'profile_grades = ["IT6", "ITx"]', "tolerances.profile_grades"),
+    ("bore_grades = [7]", "bore_grades = [17]", "tolerances.bore_grades"),  # IT17: half the bore is not small
+    ('distribution = "uniform"', 'distribution = "gauss"', "tolerances.distribution"),
+    ("tooth_to_tooth = 0.3", "tooth_to_tooth = 1.3", "tolerances.tooth_to_tooth"),
+    ("target_yield = 0.5", "target_yield = 1.5", "limits.target_yield"),
+    ("fluctuation_percent = 3.0", "fluctuation_percent = -3.0", "limits.fluctuation_percent"),
+    ("lost_motion_arcmin = 4.0", "lost_motion_arcmin = inf", "limits.lost_motion_arcmin"),
+    ("[study]", "[study\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "words"), BAD)
+def test_bad_study_is_refused_with_one_line(tmp_path, old, new, words):
+    assert old in SMALL
+    path = write_study(tmp_path, SMALL.replace(old, new))
+    out = tmp_path / "reports"
+    result = subprocess.run(
+        [sys.executable, "-m", "montecarlo", "run", str(path), "--out", str(out)], capture_output=True, text=True
+    )
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr
+    assert str(path) in lines[0] and words in lines[0]
+    assert not out.exists()
+
+
+def test_size_beyond_iso_286_is_refused(tmp_path):
+    # A 3.6 m disc: m·z1 = 3600 mm is past the 3150 mm of ISO 286-1.
+    text = SMALL.replace("module_mm = 2.0", "module_mm = 144.0").replace("bolt_circle_diameter_mm = 30.0", "")
+    text = text.replace("output_pins = 6\n", "").replace("output_pin_diameter_mm = 8.0\n", "")
+    text = text.replace("bore_diameter_mm = 9.4\n", "").replace("lost_motion_arcmin = 4.0\n", "")
+    with pytest.raises(Exception, match="beyond ISO 286"):
+        load_study(write_study(tmp_path, text))
+
+
+def test_cli_option_errors_are_one_line(tmp_path):
+    path = write_study(tmp_path)
+    for option in (["--samples", "0"], ["--workers", "x"], ["--seed", "-3"]):
+        result = subprocess.run(
+            [sys.executable, "-m", "montecarlo", "run", str(path), *option], capture_output=True, text=True
+        )
+        assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
