@@ -44,3 +44,46 @@ def bench_paper_cells(repeats: int = 3) -> dict[str, float]:
         solve_time = time.perf_counter() - start
     walls.sort()
     return {"cells": cells, "wall_best_s": walls[0], "wall_median_s": walls[len(walls) // 2], "solve_s": solve_time}
+
+
+def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str, float]:
+    """Samples per second of the Monte Carlo engine on the seed's Table 1 drive.
+
+    z1 = 43, IT7 profile and IT7 bores, a different error on every tooth and every bore,
+    all metrics; one process. The exact solver runs on the first ``exact_samples`` of the
+    same samples for the speed-up.
+    """
+    import math
+
+    import numpy as np
+
+    from .engine import Chunk, fast_solver, run_chunk
+    from .kinematics import solve
+    from .reproduce import table1_drive
+    from .sampling import BLOCK, Distribution, block_generator, draw_block
+    from .study import Limits, Study
+
+    drive = table1_drive(43)
+    study = Study(
+        path=Path("<bench>"), text="", name="bench", title="bench", seed=1, samples=samples, drive=drive,
+        profile_modification=0.0, profile_grades=(7,), bore_grades=(7,), profile_distribution=Distribution(),
+        bore_distribution=Distribution(), tooth_to_tooth=1.0, limits=Limits(5.0, 3.0, 0.9, 0.95),
+        profile_cost={7: 2.0}, bore_cost={7: 2.0},
+    )  # fmt: skip
+    start = time.perf_counter()
+    solver = fast_solver(study)
+    build = time.perf_counter() - start
+    blocks = math.ceil(samples / BLOCK)
+    start = time.perf_counter()
+    for block in range(blocks):
+        run_chunk(study, solver, Chunk(7, 7, block, 1, BLOCK))
+    fast = time.perf_counter() - start
+    profile_zone, bore_zone = study.zones(7, 7)
+    errors = draw_block(block_generator(1, 7, 7, 0), BLOCK, 43, 8, profile_zone, bore_zone, Distribution(), Distribution())
+    start = time.perf_counter()
+    solve(drive, errors.profile[:exact_samples], errors.bore[:exact_samples])
+    exact = time.perf_counter() - start
+    fast_rate = blocks * BLOCK / fast
+    exact_rate = exact_samples / exact
+    return {"samples": blocks * BLOCK, "table_build_s": build, "fast_samples_per_s": fast_rate,
+            "exact_samples_per_s": exact_rate, "speed_up": fast_rate / exact_rate}  # fmt: skip

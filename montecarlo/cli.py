@@ -169,13 +169,20 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .bench import bench_paper_cells
+    from .bench import bench_monte_carlo, bench_paper_cells
 
     result = bench_paper_cells(max(1, args.repeats))
     print(
         f"paper cells: {result['cells']} in one 'montecarlo evaluate' call: "
         f"wall {result['wall_best_s']:.2f} s best, {result['wall_median_s']:.2f} s median "
         f"(start-up included; target < 3 s); solve alone {result['solve_s']:.2f} s"
+    )
+    mc = bench_monte_carlo()
+    print(
+        f"Monte Carlo, Table 1 drive, IT7/IT7, per-tooth and per-bore errors, one process: "
+        f"{mc['fast_samples_per_s']:,.0f} samples/s over {mc['samples']:,} samples including the run-time "
+        f"check (target 20,000); exact solver {mc['exact_samples_per_s']:.1f} samples/s; speed-up "
+        f"{mc['speed_up']:,.0f}x; tables built in {mc['table_build_s']:.1f} s"
     )
     return EXIT_OK
 

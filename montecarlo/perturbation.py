@@ -117,7 +117,7 @@ class PerturbationSolver:
         ``k`` was at ``φ1``, one lobe further on (the whole picture turned by ``2π/N``),
         with the same ``λ(δ)``. So one pitch of fits serves every pitch of the turn.
         """
-        drive, limit = self.drive, self.profile_limit
+        drive = self.drive
         n = drive.ring_pins
         per_pitch = self.angles_per_pitch
         base = self._fit(self.grid[:per_pitch], direction)

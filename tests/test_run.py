@@ -128,3 +128,18 @@ def test_a_folder_runs_every_study_and_a_bad_one_stops_all(tmp_path):
     assert main(["run", str(studies), "--out", str(out), "--quiet"]) == 0
     index = (out / "index.html").read_text()
     assert "one" in index and "two" in index
+
+
+def test_hostile_title_is_escaped(tmp_path):
+    from montecarlo.report import write_index
+
+    text = SMALL.replace('title = "Small test drive"', 'title = "<script>alert(1)</script> & co"').replace(
+        "samples = 600", "samples = 30"
+    )
+    study = write_study(tmp_path, text)
+    out = tmp_path / "reports"
+    assert main(["run", str(study), "--out", str(out), "--quiet"]) == 0
+    for page in (out / "small" / "report.html", out / "index.html"):
+        html = page.read_text()
+        assert "<script>" not in html and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in html
+    write_index(out)
