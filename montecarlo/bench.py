@@ -55,8 +55,6 @@ def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str,
     """
     import math
 
-    import numpy as np
-
     from .engine import Chunk, fast_solver, run_chunk
     from .kinematics import solve
     from .reproduce import table1_drive
@@ -79,7 +77,8 @@ def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str,
         run_chunk(study, solver, Chunk(7, 7, block, 1, BLOCK))
     fast = time.perf_counter() - start
     profile_zone, bore_zone = study.zones(7, 7)
-    errors = draw_block(block_generator(1, 7, 7, 0), BLOCK, 43, 8, profile_zone, bore_zone, Distribution(), Distribution())
+    uniform = Distribution()
+    errors = draw_block(block_generator(1, 7, 7, 0), BLOCK, 43, 8, profile_zone, bore_zone, uniform, uniform)
     start = time.perf_counter()
     solve(drive, errors.profile[:exact_samples], errors.bore[:exact_samples])
     exact = time.perf_counter() - start
