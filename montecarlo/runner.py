@@ -217,9 +217,14 @@ def run_study(
             computed += chunk.samples
             rate = computed / max(time.time() - clock, 1e-9)
             eta = (total - done) / rate if rate > 0 else float("inf")
+            cell = [c for c in chunks if (c.profile_grade, c.bore_grade) == (chunk.profile_grade, chunk.bore_grade)]
+            cell_done = sum(c.samples for c in cell if c.first <= chunk.first)
+            cell_total = sum(c.samples for c in cell)
+            filled = round(20 * cell_done / cell_total)
             say(
-                f"{study.name}: IT{chunk.profile_grade}/IT{chunk.bore_grade} "
-                f"{done:,}/{total:,} samples, {rate:,.0f} samples/s, ETA {eta:,.0f} s"
+                f"{study.name}: IT{chunk.profile_grade}/IT{chunk.bore_grade} [{'#' * filled}{'.' * (20 - filled)}] "
+                f"{cell_done:,}/{cell_total:,}; all {done:,}/{total:,} samples, {rate:,.0f} samples/s, "
+                f"ETA {eta:,.0f} s"
             )
 
         if workers > 1 and len(todo) > 1:

@@ -70,12 +70,12 @@ def test_tables_5_to_8_profile_zone(module, z1, grade, published):
 
 
 @pytest.mark.parametrize("z1", [43, 50])
-@pytest.mark.parametrize(("grade", "published"), zip(range(5, 10), TABLE_2, strict=True))
+@pytest.mark.parametrize(("grade", "published"), list(zip(range(5, 10), TABLE_2, strict=True)))
 def test_table2_profile_zone(z1, grade, published):
     assert profile_zone(table1_drive(z1), grade) == pytest.approx(published, abs=1e-12)
 
 
-@pytest.mark.parametrize(("grade", "published"), zip(range(5, 10), TABLE_3, strict=True))
+@pytest.mark.parametrize(("grade", "published"), list(zip(range(5, 10), TABLE_3, strict=True)))
 def test_table3_bore_zone(grade, published):
     assert bore_zone(table1_drive(43), grade) == pytest.approx(published, abs=1e-12)
 
