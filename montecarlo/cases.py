@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error, solve
 
@@ -50,7 +51,7 @@ _FIELD_COLUMN = {
 _MODULE_COLUMN = {"pin_circle_radius": "module_mm", "eccentricity": "addendum_factor", "pin_radius": "pin_factor"}
 
 
-class CaseError(ValueError):
+class CaseError(InputError):
     """A bad case file: the message names the file, the line and the column."""
 
 

@@ -189,18 +189,13 @@ def _bench(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    from .cases import CaseError
-    from .geometry import GeometryError
-    from .tolerances import ToleranceError
+    from .errors import InputError
 
     args = _parser().parse_args(argv)
-    from .runner import RunRefused
-    from .study import StudyError
-
     handlers = {"evaluate": _evaluate, "reproduce": _reproduce, "run": _run, "bench": _bench}
     try:
         return handlers[args.command](args)
-    except (CaseError, GeometryError, ToleranceError, StudyError, RunRefused) as error:
+    except InputError as error:
         print(f"montecarlo: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

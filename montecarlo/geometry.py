@@ -31,8 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
 
-class GeometryError(ValueError):
+
+class GeometryError(InputError):
     """An impossible or invalid drive; ``field`` names the parameter at fault."""
 
     def __init__(self, field: str, message: str):

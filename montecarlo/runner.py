@@ -34,10 +34,11 @@ import pandas as pd
 
 from . import __version__
 from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
+from .errors import InputError
 from .study import Study
 
 
-class RunRefused(RuntimeError):
+class RunRefused(InputError):
     """The run folder is locked by another run, or holds a complete run (without force)."""
 
 

@@ -23,6 +23,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import InputError
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error
 from .sampling import Distribution, read_fractions
@@ -59,7 +60,7 @@ def default_cost(grade: int | str) -> float:
     return 2.0 ** ((9.0 - (float(number) if value is None else value)) / 2.0)
 
 
-class StudyError(ValueError):
+class StudyError(InputError):
     """A bad study file; the message is one line naming file and key."""
 
 

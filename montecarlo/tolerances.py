@@ -12,6 +12,7 @@ import re
 from functools import cache
 from importlib import resources
 
+from .errors import InputError
 from .geometry import Drive
 
 GRADES = ("01", "0", *(str(g) for g in range(1, 19)))
@@ -20,7 +21,7 @@ GRADES = ("01", "0", *(str(g) for g in range(1, 19)))
 _GRADE_PATTERN = re.compile(r"^(?:IT)?(01|0|[1-9]|1[0-8])$", re.IGNORECASE)
 
 
-class ToleranceError(ValueError):
+class ToleranceError(InputError):
     """A grade or size outside ISO 286-1."""
 
 
