@@ -216,6 +216,9 @@ def write_atomically(path: str | os.PathLike[str], header: Sequence[str], rows: 
             writer = csv.DictWriter(f, fieldnames=list(header), lineterminator="\n")
             writer.writeheader()
             writer.writerows(rows)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it private; results are for sharing
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

@@ -38,6 +38,15 @@ from .errors import InputError
 from .study import Study
 
 
+def _file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _file_mode()
+
+
 class RunRefused(InputError):
     """The run folder is locked by another run, or holds a complete run (without force)."""
 
@@ -48,6 +57,7 @@ def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     os.close(fd)
     try:
         write(Path(temporary))
+        os.chmod(temporary, _FILE_MODE)  # mkstemp makes it private; results are for sharing
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
