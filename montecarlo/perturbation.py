@@ -315,7 +315,6 @@ class PerturbationSolver:
         s = delta.shape[0]
         lag = self._envelope(delta, +1)
         fluctuation, te_max, lag_switch, doubtful = self._switches(lag, +1, delta)
-        self.last_reasons = {"untrusted carrier": int(lag[3].sum()), "switch": int(doubtful.sum())}
         doubtful |= lag[3]
         result = {
             "fluctuation_percent": 100 * fluctuation,
