@@ -12,10 +12,16 @@ import jinja2
 from .runner import write_text
 
 
+def _template(name: str) -> str:
+    """A template's text: installed as ``montecarlo.templates``, or ``templates/`` of a checkout."""
+    try:
+        return resources.files("montecarlo.templates").joinpath(name).read_text(encoding="utf-8")
+    except ModuleNotFoundError:  # running from a source tree, where templates/ sits beside the package
+        return (Path(__file__).resolve().parent.parent / "templates" / name).read_text(encoding="utf-8")
+
+
 def _environment() -> jinja2.Environment:
-    loader = jinja2.FunctionLoader(
-        lambda name: resources.files("montecarlo.templates").joinpath(name).read_text(encoding="utf-8")
-    )
+    loader = jinja2.FunctionLoader(_template)
     env = jinja2.Environment(loader=loader, autoescape=True, undefined=jinja2.StrictUndefined)
 
     def num(value) -> str:
