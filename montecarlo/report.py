@@ -47,24 +47,8 @@ def write_report(folder: Path) -> None:
 
 
 def _provenance(folder: Path) -> dict:
-    path = folder / "provenance.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    checks = [json.loads(p.read_text()) for p in (folder / "chunks").glob("*.check.json")]
-    data.setdefault("package_version", "")
-    data.setdefault("git_commit", None)
-    data.setdefault("study_sha256", "")
-    data.setdefault("started", "")
-    data.setdefault("finished", "")
-    data.setdefault(
-        "solver_check",
-        {
-            "samples": sum(c.get("samples", 0) for c in checks),
-            "largest_relative_difference": {
-                name: max((c.get(name, 0.0) for c in checks), default=0.0)
-                for name in ("fluctuation_percent", "lost_motion_arcmin")
-            },
-        },
-    )
+    """The run's provenance.json, with the distribution described for the methods section."""
+    data = json.loads((folder / "provenance.json").read_text())
     data.setdefault("distribution", "see study.toml")
     return data
 

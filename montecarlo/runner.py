@@ -287,7 +287,9 @@ def run_study(
                 "largest_relative_difference": discrepancy,
             },
         }
+        # The report reads provenance.json; the run counts as complete only once it exists.
         if report is not None:
+            write_text(folder / "provenance.json", json.dumps({**provenance, "status": "reporting"}, indent=2))
             report(folder)
         write_text(folder / "provenance.json", json.dumps(provenance, indent=2, default=_json_default))
         return RunResult(folder, result)
