@@ -6,6 +6,7 @@ Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 3 interna
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +37,23 @@ def _whole(minimum: int, maximum: int | None = None):
     return parse
 
 
+def _real(minimum: float, inclusive: bool):
+    """An argparse type: a finite number above (or at) ``minimum``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+            raise argparse.ArgumentTypeError(f"must be a finite number {'≥' if inclusive else '>'} {minimum:g}")
+        return value
+
+    return parse
+
+
+_positive = _real(0.0, inclusive=False)
+_nonnegative = _real(0.0, inclusive=True)
 _positive_int = _whole(4)  # grid points per pitch
 _count = _whole(1, 10_000_000)
 _seed = _whole(0)
@@ -72,6 +90,25 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
     run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    allowable = commands.add_parser(
+        "allowable", help="allowable bore or profile tolerance for a limit, and the coarsest IT grade"
+    )
+    allowable.add_argument("--study", type=Path, required=True, help="study file (its drive, distributions, seed)")
+    source = allowable.add_mutually_exclusive_group()
+    source.add_argument("--profile-grade", type=_whole(1, 18), help="profile IT grade (error IT/2 on every tooth)")
+    source.add_argument("--profile-error-mm", type=_nonnegative, help="profile error on every tooth [mm]")
+    allowable.add_argument("--bore-grade", type=_whole(1, 18), help="bore IT grade, for the profile under --yield")
+    allowable.add_argument("--lost-motion-arcmin", type=_positive, help="lost-motion limit: gives the bore tolerance")
+    allowable.add_argument("--dphi-rad", type=_positive, help="Δφ limit (Table 13's convention): the bore tolerance")
+    allowable.add_argument("--fluctuation-percent", type=_positive, help="fluctuation limit: the profile tolerance")
+    allowable.add_argument(
+        "--yield",
+        dest="for_yield",
+        action="store_true",
+        help="also the tolerance for the study's target yield under per-tooth and per-bore errors",
+    )
+    allowable.add_argument("--samples", type=_whole(50, 100_000), default=400, help="samples for --yield (default 400)")
 
     bench = commands.add_parser("bench", help="measure the solver's speed")
     bench.add_argument("--repeats", type=int, default=3, help="runs of the timed command (default 3)")
@@ -159,6 +196,102 @@ def _run(args: argparse.Namespace) -> int:
     return 1 if (missed and args.strict) else EXIT_OK
 
 
+def _allowable(args: argparse.Namespace) -> int:
+    from .analysis import AnalysisError, allowable_bore, allowable_for_yield, allowable_profile
+    from .study import load_study
+    from .tolerances import profile_zone
+
+    study = load_study(args.study)
+    drive = study.drive
+    play = [x for x in (args.lost_motion_arcmin, args.dphi_rad) if x is not None]
+    if len(play) > 1:
+        raise AnalysisError("give --lost-motion-arcmin or --dphi-rad, not both")
+    if not play and args.fluctuation_percent is None:
+        raise AnalysisError("give a limit: --lost-motion-arcmin, --dphi-rad or --fluctuation-percent")
+    if play and args.profile_grade is None and args.profile_error_mm is None:
+        raise AnalysisError("a bore tolerance needs the profile: --profile-grade or --profile-error-mm")
+    if args.for_yield and args.dphi_rad is not None:
+        raise AnalysisError("--yield works with --lost-motion-arcmin, the figure a run accepts against, not --dphi-rad")
+    if args.for_yield and play and args.profile_grade is None:
+        raise AnalysisError("--yield needs --profile-grade: the zone its per-tooth errors are drawn in")
+    um = 1000.0
+    print(f"{study.name}: {study.title}")
+    if play:
+        if args.profile_grade is not None:
+            d = study.profile_modification + profile_zone(drive, args.profile_grade)
+            named = f"IT{args.profile_grade}, {d * um:.4g} µm"
+        else:
+            d = args.profile_error_mm
+            named = f"{d * um:.4g} µm"
+        answer = allowable_bore(drive, d, lost_motion_arcmin=args.lost_motion_arcmin, dphi_rad=args.dphi_rad)
+        fit = answer.details["fit"]
+        figure = "lost motion" if answer.details["figure"] == "lost_motion_arcmin" else "Δφ"
+        unit = "arcmin" if figure == "lost motion" else "rad"
+        limit = answer.details["limit"]
+        print(f"allowable bore clearance for {figure} ≤ {limit:g} {unit}, profile {named} on every tooth")
+        terms = ", ".join(
+            f"{k} = {v['value']:.5g} [{v['ci_low']:.4g}, {v['ci_high']:.4g}]" for k, v in fit["coefficients"].items()
+        )
+        print(f"  fitted surface {fit['formula']}: {terms}; R² {fit['rsquared']:.6f} ({fit['rsquared_kind']})")
+        if answer.estimate_mm is not None:
+            print(f"  estimate from the surface: {answer.estimate_mm * um:.4g} µm radial clearance")
+        print(
+            f"  exact solver, every bore at the limit: {answer.allowable_mm * um:.4g} µm radial clearance "
+            f"(a bore diameter tolerance of {2 * answer.allowable_mm * um:.4g} µm)"
+        )
+        _print_grade(answer, unit)
+        if args.for_yield:
+            limited = study.replace(limits=_limits(study, lost_motion=args.lost_motion_arcmin))
+            result = allowable_for_yield(limited, "bore", profile_grade=args.profile_grade, samples=args.samples)
+            _print_yield(result)
+    if args.fluctuation_percent is not None:
+        answer = allowable_profile(drive, args.fluctuation_percent)
+        print(f"allowable profile error for fluctuation ≤ {args.fluctuation_percent:g} %")
+        print(f"  exact solver, the same error on every tooth: {answer.allowable_mm * um:.4g} µm")
+        _print_grade(answer, "%")
+        if args.for_yield:
+            limited = study.replace(limits=_limits(study, fluctuation=args.fluctuation_percent))
+            result = allowable_for_yield(limited, "profile", bore_grade=args.bore_grade, samples=args.samples)
+            _print_yield(result)
+    return EXIT_OK
+
+
+def _limits(study, *, fluctuation: float | None = None, lost_motion: float | None = None):
+    from dataclasses import replace
+
+    changes = {"fluctuation_percent": fluctuation} if fluctuation is not None else {}
+    if lost_motion is not None:
+        changes["lost_motion_arcmin"] = lost_motion
+    return replace(study.limits, **changes)
+
+
+def _print_grade(answer, unit: str) -> None:
+    if answer.grade is None:
+        print("  no IT grade is fine enough")
+        return
+    zone = answer.grade_zone_mm * 1000
+    line = f"  coarsest grade: IT{answer.grade} (zone {zone:.4g} µm: {answer.grade_value:.4g} {unit})"
+    if answer.coarser_value is not None:
+        line += f"; IT{answer.grade + 1} gives {answer.coarser_value:.4g} {unit}"
+    print(line)
+
+
+def _print_yield(answer) -> None:
+    print(f"for a yield: {answer.criterion}")
+    print(f"  {answer.method}: allowable zone {answer.allowable_mm * 1000:.4g} µm")
+    if answer.grade is None:
+        print("  no IT grade is fine enough")
+    else:
+        line = f"  coarsest grade: IT{answer.grade} (lower bound {answer.grade_value:.1%})"
+        if answer.coarser_value is not None:
+            line += f"; IT{answer.grade + 1}: {answer.coarser_value:.1%}"
+        print(line)
+    check = answer.details.get("exact_check")
+    if check:
+        gaps = ", ".join(f"{k} {v:.2g}" for k, v in check["largest_relative_difference"].items())
+        print(f"  fast path against the exact solver on {check['samples']} samples: largest relative difference {gaps}")
+
+
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench_monte_carlo, bench_paper_cells
 
@@ -183,7 +316,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .errors import InputError
 
     args = _parser().parse_args(argv)
-    handlers = {"evaluate": _evaluate, "reproduce": _reproduce, "run": _run, "bench": _bench}
+    handlers = {
+        "evaluate": _evaluate,
+        "reproduce": _reproduce,
+        "run": _run,
+        "allowable": _allowable,
+        "bench": _bench,
+    }
     try:
         return handlers[args.command](args)
     except InputError as error:

@@ -33,6 +33,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
+from .analysis import analyse_run
 from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
 from .errors import InputError
 from .study import Study
@@ -256,7 +257,9 @@ def run_study(
         samples = samples.sort_values(["profile_grade", "bore_grade", "sample"], kind="stable", ignore_index=True)
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
-        result = summary(study, cells, chosen, reason)
+        say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
+        decisions = analyse_run(study, cells, samples, chosen)
+        result = summary(study, cells, chosen, reason, decisions)
         write_parquet(folder / "samples.parquet", samples)
         write_parquet(folder / "results.parquet", pd.DataFrame(cells))
         write_text(folder / "summary.json", json.dumps(result, indent=2, allow_nan=False, default=_json_default))
@@ -301,15 +304,25 @@ def _json_default(value):
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-def _finite(value):
-    if isinstance(value, float) and value != value:
-        return None
-    if isinstance(value, float) and value in (float("inf"), float("-inf")):
-        return "inf" if value > 0 else "-inf"
+def _json_safe(value):
+    """JSON-ready: NaN as null, infinities as "inf"/"-inf", numpy scalars and arrays as Python."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _json_safe(value.tolist())
+    if isinstance(value, float):
+        if value != value:
+            return None
+        if value in (float("inf"), float("-inf")):
+            return "inf" if value > 0 else "-inf"
     return value
 
 
-def summary(study: Study, cells: list[dict], chosen: dict | None, reason: str | None) -> dict:
+def summary(
+    study: Study, cells: list[dict], chosen: dict | None, reason: str | None, decisions: dict | None = None
+) -> dict:
     """``summary.json``: the study, its cells and the recommendation (or why there is none)."""
     return {
         "study": study.name,
@@ -323,7 +336,8 @@ def summary(study: Study, cells: list[dict], chosen: dict | None, reason: str | 
             "confidence": study.limits.confidence,
         },
         "yield_interval": {"method": "wilson", "confidence": study.limits.confidence},
-        "cells": [{k: _finite(v) for k, v in cell.items()} for cell in cells],
-        "recommended": chosen,
+        "cells": _json_safe(cells),
+        "recommended": _json_safe(chosen),
         **({"reason": reason} if chosen is None else {}),
+        **({"analysis": _json_safe(decisions)} if decisions is not None else {}),
     }
