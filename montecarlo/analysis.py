@@ -707,4 +707,57 @@ def analyse_run(study, cells: list[dict], samples: pd.DataFrame, chosen: dict | 
     allowable["profile"] = answer.as_dict()
     out["surfaces"] = surfaces
     out["allowable"] = allowable
+    out["focus"] = [cell["profile_grade"], cell["bore_grade"]]
+    if paper_surface(drive) is not None:  # the seed's drive: compare with its tables
+        out["reproduction"] = reproduction_rows()
     return out
+
+
+def ratio_curves(study, samples: pd.DataFrame, cell: dict) -> pd.DataFrame:
+    """Transmission ratio and error over one input turn, by the exact solver (the paper's Fig. 2).
+
+    Two curves for one combination: its worst Monte Carlo sample (largest fluctuation)
+    and the uniform worst case (every tooth at the zone limit; one pitch repeated).
+    """
+    from .kinematics import ARCSEC_PER_RAD
+
+    drive = study.drive
+    pg, bg = cell["profile_grade"], cell["bore_grade"]
+    rows = samples[(samples["profile_grade"] == pg) & (samples["bore_grade"] == bg)]
+    worst = rows[rows["sample"] == cell["worst_sample"]].iloc[0]
+    curves = []
+    sample = solve(drive, np.asarray(worst["profile_error_mm"], float)[None, :])
+    curves.append(("worst sample", np.atleast_2d(sample.input_angle)[0], sample.ratio[0], sample.transmission_error[0]))
+    delta = study.profile_modification + study.zones(pg, bg)[0]
+    uniform = solve(drive, delta)
+    pitches = drive.ring_pins
+    angle = (uniform.input_angle[:-1][None, :] + 2 * np.pi / pitches * np.arange(pitches)[:, None]).ravel()
+    angle = np.append(angle, 2 * np.pi)
+    ratio = np.append(np.tile(uniform.ratio[0][:-1], pitches), uniform.ratio[0][-1])
+    te = np.append(np.tile(uniform.transmission_error[0][:-1], pitches), uniform.transmission_error[0][-1])
+    curves.append(("uniform worst case", angle, ratio, te))
+    frames = []
+    for name, phi, i_ratio, error in curves:
+        finite = np.isfinite(error)
+        reference = np.mean(error[finite]) if finite.any() else 0.0
+        frames.append(
+            pd.DataFrame(
+                {
+                    "curve": name,
+                    "profile_grade": pg,
+                    "bore_grade": bg,
+                    "sample": int(worst["sample"]) if name == "worst sample" else -1,
+                    "input_angle_deg": np.degrees(phi),
+                    "ratio": i_ratio,
+                    "te_arcsec": (error - reference) * ARCSEC_PER_RAD,
+                }
+            )
+        )
+    return pd.concat(frames, ignore_index=True)
+
+
+def reproduction_rows() -> list[dict]:
+    """The seed's Tables 9–13 computed beside the printed values (``montecarlo reproduce``)."""
+    from .reproduce import cell_row, reproduce
+
+    return [cell_row(c) for c in reproduce()]

@@ -84,12 +84,23 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default reports/)")
     run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
     run.add_argument("--seed", type=_seed, help="random seed (overrides the study)")
-    run.add_argument("--workers", type=_count, default=1, help="worker processes (default 1)")
+    run.add_argument(
+        "--workers",
+        type=_count,
+        default=1,
+        help="worker processes on this machine (default 1; a local Dask cluster where Dask is installed)",
+    )
+    run.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run the chunks on the Dask cluster at ADDRESS (tcp://host:8786)"
+    )
     run.add_argument("--chunk-samples", type=_count, default=2500, help="samples per checkpoint (default 2500)")
     run.add_argument("--force", action="store_true", help="run again over a complete run")
     run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
     run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    report = commands.add_parser("report", help="rebuild report.html and report.pdf of run folders from their results")
+    report.add_argument("runs", nargs="+", type=Path, help="run folders (reports/<study>/)")
 
     allowable = commands.add_parser(
         "allowable", help="allowable bore or profile tolerance for a limit, and the coarsest IT grade"
@@ -158,6 +169,10 @@ def _run(args: argparse.Namespace) -> int:
     from .runner import run_study
     from .study import load_study
 
+    if args.scheduler is not None:
+        from .cluster import require_dask
+
+        require_dask()
     # Every study is read and checked before any is run: a typo stops the batch at once.
     studies = [load_study(path) for path in _study_files(args.studies)]
     names = [s.name for s in studies]
@@ -180,7 +195,7 @@ def _run(args: argparse.Namespace) -> int:
             study = study.replace(seed=args.seed)
         result = run_study(
             study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
-            chunk_samples=args.chunk_samples, progress=log.info, report=write_report,
+            chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
         )  # fmt: skip
         chosen = result.summary.get("recommended")
         if chosen:
@@ -194,6 +209,22 @@ def _run(args: argparse.Namespace) -> int:
             print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
     write_index(args.out)
     return 1 if (missed and args.strict) else EXIT_OK
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import write_index, write_report
+
+    for folder in args.runs:
+        if not folder.is_dir():
+            from .report import ReportError
+
+            raise ReportError(f"{folder}: no such run folder")
+    for folder in args.runs:
+        write_report(folder)
+        print(f"{folder.name}: {folder / 'report.html'}, {folder / 'report.pdf'}")
+    for out in {folder.resolve().parent for folder in args.runs}:
+        write_index(out)
+    return EXIT_OK
 
 
 def _allowable(args: argparse.Namespace) -> int:
@@ -320,6 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "evaluate": _evaluate,
         "reproduce": _reproduce,
         "run": _run,
+        "report": _report,
         "allowable": _allowable,
         "bench": _bench,
     }

@@ -448,8 +448,9 @@ class Solution:
     lost_motion_arcmin : ndarray (S,)
         Total free play of the output, input held, both directions, the maximum over one
         input turn [arcmin]; NaN without bores.
-    input_angle : ndarray (A,)
-        Grid of the transmission curve, ``φ1`` [rad], over the cycle.
+    input_angle : ndarray (A,) or (S, A')
+        Grid of the transmission curve, ``φ1`` [rad], over the cycle: one pitch for a
+        uniform error, else one grid per case over the turn (with its tip events).
     ratio : ndarray (S, A)
         ``i/i0`` of the carrying pin on that grid [-].
     transmission_error : ndarray (S, A)
@@ -584,7 +585,7 @@ def solve(
         phi0_rad=phi0,
         dphi_rad=dphi,
         lost_motion_arcmin=lost_motion,
-        input_angle=grid,
+        input_angle=cycle_grid,
         ratio=1.0 + ratio_deviation(lag.rate, z1),
         transmission_error=lag.rotation,
         carrying_pin=lag.pin,

@@ -6,6 +6,7 @@ A run of study ``name`` lives in ``<out>/<name>/``::
     chunks/*.parquet    one checkpoint per chunk, written atomically (temporary, rename)
     samples.parquet     every sample (errors and metrics)
     results.parquet     one row per grade combination
+    curves.parquet      ratio and TE curves of the worst sample and the uniform worst case
     summary.json        the answer (see :func:`summary`)
     provenance.json     version, git commit, seed, study hash, timings, solver check
     report.html, report.pdf
@@ -26,6 +27,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -33,7 +35,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
-from .analysis import analyse_run
+from .analysis import analyse_run, ratio_curves
 from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
 from .errors import InputError
 from .study import Study
@@ -159,6 +161,49 @@ def _solve_chunk(study: Study, chunk: Chunk):
     return run_chunk(study, _WORKER_SOLVER[key], chunk)
 
 
+@contextmanager
+def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[str], None]):
+    """Yields ``compute(chunks, on_result)``: the chunks solved here, in a pool or on Dask.
+
+    A remote scheduler is reached before anything is written, so an unreachable one
+    leaves the run folder as it was; a local pool or cluster starts only when there is
+    work for it.
+    """
+    if scheduler is not None:
+        from .cluster import client, run_chunks
+
+        with client(scheduler, say=say) as c:
+            yield lambda chunks, on_result: run_chunks(c, _solve_chunk, study, chunks, on_result)
+        return
+
+    def compute(chunks: list[Chunk], on_result) -> None:
+        if workers > 1 and len(chunks) > 1:
+            if _has_dask():
+                from .cluster import client, run_chunks
+
+                with client(None, workers, say=say) as c:
+                    run_chunks(c, _solve_chunk, study, chunks, on_result)
+                return
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_solve_chunk, study, chunk): chunk for chunk in chunks}
+                for future in futures:  # in plan order: checkpoints are written as results come
+                    on_result(futures[future], future.result())
+            return
+        solver = fast_solver(study) if chunks else None
+        for chunk in chunks:
+            on_result(chunk, run_chunk(study, solver, chunk))
+
+    yield compute
+
+
+def _has_dask() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def run_study(
     study: Study,
     out: Path,
@@ -169,8 +214,13 @@ def run_study(
     chunk_samples: int = 2500,
     progress: Callable[[str], None] | None = None,
     report: Callable[[Path], None] | None = None,
+    scheduler: str | None = None,
 ) -> RunResult:
     """Run (or resume) a study into ``out/<name>/``.
+
+    Chunks run in this process (``workers=1``), in a local pool of ``workers`` processes
+    (a local Dask cluster where Dask is installed), or on the Dask cluster at
+    ``scheduler``; the numbers are the same in every case.
 
     Raises
     ------
@@ -180,7 +230,7 @@ def run_study(
     """
     folder = out / study.name
     say = progress or (lambda message: None)
-    with Lock(folder / ".lock"):
+    with _executor(study, workers, scheduler, say) as compute, Lock(folder / ".lock"):
         if is_complete(folder):
             previous = json.loads((folder / "provenance.json").read_text())
             if if_changed and previous.get("inputs") == inputs_digest(study):
@@ -214,23 +264,26 @@ def run_study(
             checks[path.name.removesuffix(".check.json")] = json.loads(path.read_text())
 
         def store(chunk: Chunk, frame: pd.DataFrame, check: dict) -> None:
-            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)
+            # The check first: a chunk counts as done once its samples are there.
             write_text(checkpoints / f"{chunk.key}.check.json", json.dumps(check))
+            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)
             checks[chunk.key] = check
 
         total = sum(c.samples for c in chunks)
         done = sum(c.samples for c in chunks if c not in todo)
         clock = time.time()
         computed = 0
+        finished_keys = {c.key for c in chunks if c not in todo}
 
         def tick(chunk: Chunk) -> None:
             nonlocal done, computed
+            finished_keys.add(chunk.key)
             done += chunk.samples
             computed += chunk.samples
             rate = computed / max(time.time() - clock, 1e-9)
             eta = (total - done) / rate if rate > 0 else float("inf")
             cell = [c for c in chunks if (c.profile_grade, c.bore_grade) == (chunk.profile_grade, chunk.bore_grade)]
-            cell_done = sum(c.samples for c in cell if c.first <= chunk.first)
+            cell_done = sum(c.samples for c in cell if c.key in finished_keys)
             cell_total = sum(c.samples for c in cell)
             filled = round(20 * cell_done / cell_total)
             say(
@@ -239,19 +292,11 @@ def run_study(
                 f"ETA {eta:,.0f} s"
             )
 
-        if workers > 1 and len(todo) > 1:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(_solve_chunk, study, chunk): chunk for chunk in todo}
-                for future in futures:  # in plan order: checkpoints are written as results come
-                    frame, check = future.result()
-                    store(futures[future], frame, check)
-                    tick(futures[future])
-        else:
-            solver = fast_solver(study) if todo else None
-            for chunk in todo:
-                frame, check = run_chunk(study, solver, chunk)
-                store(chunk, frame, check)
-                tick(chunk)
+        def finished(chunk: Chunk, result: tuple) -> None:
+            store(chunk, *result)
+            tick(chunk)
+
+        compute(todo, finished)
 
         samples = pd.concat([pd.read_parquet(checkpoints / f"{c.key}.parquet") for c in chunks], ignore_index=True)
         samples = samples.sort_values(["profile_grade", "bore_grade", "sample"], kind="stable", ignore_index=True)
@@ -259,6 +304,8 @@ def run_study(
         chosen, reason = recommend(study, cells)
         say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
         decisions = analyse_run(study, cells, samples, chosen)
+        focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
+        write_parquet(folder / "curves.parquet", ratio_curves(study, samples, focus))
         result = summary(study, cells, chosen, reason, decisions)
         write_parquet(folder / "samples.parquet", samples)
         write_parquet(folder / "results.parquet", pd.DataFrame(cells))

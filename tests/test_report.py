@@ -1,0 +1,123 @@
+"""Reports: rendered from a small stored run, parsed, and read back from the PDF."""
+
+import json
+from html.parser import HTMLParser
+
+import pypdf
+import pytest
+
+from montecarlo.cli import main
+from studies import SMALL, write_study
+
+HOSTILE = '<script>alert(1)</script> & "co"'
+SECTIONS = ("recommendation", "drive", "yield", "distributions", "curves", "regression", "methods", "provenance")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("report")
+    text = SMALL.replace('title = "Small test drive"', "title = '" + HOSTILE + "'").replace(
+        "samples = 600", "samples = 300"
+    )
+    study = write_study(folder, text)
+    assert main(["run", str(study), "--out", str(folder / "reports"), "--quiet"]) == 0
+    return folder / "reports" / "small"
+
+
+class _Page(HTMLParser):
+    """Collects what the checks need: sections, tags, attributes, open-close balance."""
+
+    BLOCKS = frozenset({"section", "table", "figure", "div", "ul", "thead", "tbody", "header", "svg"})
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.sections, self.tags, self.stack, self.unbalanced = [], [], [], []
+        self.attributes, self.table_headers, self.figures = [], 0, []
+        self.text = []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        self.tags.append(tag)
+        self.attributes.append((tag, attrs))
+        if tag == "section":
+            self.sections.append(attrs.get("id"))
+        if tag == "th":
+            self.table_headers += 1
+        if tag == "div" and attrs.get("role") == "img":
+            self.figures.append(attrs.get("aria-label"))
+        if tag in self.BLOCKS:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in self.BLOCKS:
+            if not self.stack or self.stack[-1] != tag:
+                self.unbalanced.append(tag)
+            else:
+                self.stack.pop()
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+@pytest.fixture(scope="module")
+def page(run):
+    parser = _Page()
+    parser.feed((run / "report.html").read_text(encoding="utf-8"))
+    parser.close()
+    return parser
+
+
+def test_html_parses_and_holds_every_section_in_order(page):
+    assert not page.unbalanced and not page.stack
+    assert [s for s in page.sections if s in SECTIONS] == list(SECTIONS)
+
+
+def test_html_states_the_recommendation_of_the_summary(run, page):
+    chosen = json.loads((run / "summary.json").read_text())["recommended"]
+    text = " ".join(" ".join(page.text).split())
+    assert f"Profile IT{chosen['profile_grade']}, bores IT{chosen['bore_grade']}" in text
+    assert f"{100 * chosen['yield']:.1f} %" in text
+
+
+def test_html_is_self_contained_with_described_figures(run, page):
+    assert "script" not in page.tags and "link" not in page.tags and "img" not in page.tags
+    for tag, attrs in page.attributes:
+        for name in ("src", "href"):
+            assert not str(attrs.get(name, "")).startswith(("http:", "https:", "//")), (tag, attrs)
+    assert len(page.figures) >= 5 and all(page.figures)  # heatmap, cost–yield, distributions, curves, residuals
+    assert page.table_headers > 20
+    assert "<svg" in (run / "report.html").read_text()
+
+
+def test_hostile_title_is_escaped_in_html_and_shown_as_text_in_pdf(run, page):
+    html = (run / "report.html").read_text(encoding="utf-8")
+    assert "<script>" not in html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &#34;co&#34;" in html
+    text = "".join(p.extract_text() for p in pypdf.PdfReader(run / "report.pdf").pages)
+    assert "<script>alert(1)</script>" in text
+
+
+def test_pdf_has_pages_and_the_recommendation(run):
+    chosen = json.loads((run / "summary.json").read_text())["recommended"]
+    reader = pypdf.PdfReader(run / "report.pdf")
+    assert len(reader.pages) >= 3
+    text = " ".join(" ".join(p.extract_text() for p in reader.pages).split())
+    assert f"Profile IT{chosen['profile_grade']}, bores IT{chosen['bore_grade']}" in text
+    assert "Methods and assumptions" in text and "Provenance" in text
+
+
+def test_report_command_rebuilds_the_report_from_stored_results(run, capsys):
+    before = (run / "report.html").read_text(encoding="utf-8")
+    (run / "report.html").unlink()
+    (run / "report.pdf").unlink()
+    assert main(["report", str(run)]) == 0
+    assert (run / "report.html").read_text(encoding="utf-8") == before
+    assert pypdf.PdfReader(run / "report.pdf").pages
+
+
+def test_report_command_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["report", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert "summary.json" in err and len(err.strip().splitlines()) == 1
+    assert list((tmp_path / "empty").iterdir()) == []
