@@ -713,7 +713,7 @@ def analyse_run(study, cells: list[dict], samples: pd.DataFrame, chosen: dict | 
     return out
 
 
-def ratio_curves(study, samples: pd.DataFrame, cell: dict) -> pd.DataFrame:
+def ratio_curves(study, worst_profile_error: Sequence[float], cell: dict) -> pd.DataFrame:
     """Transmission ratio and error over one input turn, by the exact solver (the paper's Fig. 2).
 
     Two curves for one combination: its worst Monte Carlo sample (largest fluctuation)
@@ -723,10 +723,8 @@ def ratio_curves(study, samples: pd.DataFrame, cell: dict) -> pd.DataFrame:
 
     drive = study.drive
     pg, bg = cell["profile_grade"], cell["bore_grade"]
-    rows = samples[(samples["profile_grade"] == pg) & (samples["bore_grade"] == bg)]
-    worst = rows[rows["sample"] == cell["worst_sample"]].iloc[0]
     curves = []
-    sample = solve(drive, np.asarray(worst["profile_error_mm"], float)[None, :])
+    sample = solve(drive, np.asarray(worst_profile_error, float)[None, :])
     curves.append(("worst sample", np.atleast_2d(sample.input_angle)[0], sample.ratio[0], sample.transmission_error[0]))
     delta = study.profile_modification + study.zones(pg, bg)[0]
     uniform = solve(drive, delta)
@@ -746,7 +744,7 @@ def ratio_curves(study, samples: pd.DataFrame, cell: dict) -> pd.DataFrame:
                     "curve": name,
                     "profile_grade": pg,
                     "bore_grade": bg,
-                    "sample": int(worst["sample"]) if name == "worst sample" else -1,
+                    "sample": int(cell["worst_sample"]) if name == "worst sample" else -1,
                     "input_angle_deg": np.degrees(phi),
                     "ratio": i_ratio,
                     "te_arcsec": (error - reference) * ARCSEC_PER_RAD,
@@ -761,3 +759,99 @@ def reproduction_rows() -> list[dict]:
     from .reproduce import cell_row, reproduce
 
     return [cell_row(c) for c in reproduce()]
+
+
+# --------------------------------------------------------------------------- worst case inside the zone
+
+
+def _patterns(z1: int) -> dict[str, np.ndarray]:
+    """Structured profile-error patterns, as fractions of the zone, tooth by tooth."""
+    j = np.arange(z1)
+    return {
+        "uniform at the zone limit (the paper's case)": np.ones(z1),
+        "alternating thick and thin teeth": (j % 2).astype(float),
+        "alternating thin and thick teeth": 1.0 - j % 2,
+        "one tooth without error, the rest at the limit": np.where(j == 0, 0.0, 1.0),
+        "one tooth at the limit, the rest without error": np.where(j == 0, 1.0, 0.0),
+        "two at the limit, two without error": ((j // 2) % 2).astype(float),
+        "every third tooth at the limit": (j % 3 == 0).astype(float),
+        "every third tooth without error": (j % 3 != 0).astype(float),
+        "half the disc at the limit": (j < z1 // 2).astype(float),
+        "a ramp over the disc": j / max(1, z1 - 1),
+        "one sine period over the disc": 0.5 + 0.5 * np.sin(2 * np.pi * j / z1),
+    }
+
+
+def worst_case_search(study, profile_grade: int, bore_grade: int, solver=None, starts=None, steps: int = 6) -> dict:
+    """The error pattern inside the zones that maximises fluctuation, and lost motion.
+
+    Structured patterns first (alternating thick and thin teeth and the like, every
+    bore at its limit), plus any ``starts`` (say the Monte Carlo's worst samples); then a
+    greedy local search from the best: each step tries moving every feature to the other
+    end of its zone, one at a time, and keeps the best move, until no move helps or
+    ``steps`` are spent. Candidates go through the fast solver in batches; the winners are
+    confirmed by the exact solver.
+    """
+    from .perturbation import PerturbationSolver
+
+    drive = study.drive
+    z1 = drive.z1
+    bores = drive.output.output_pins if drive.output is not None else 0
+    pz, bz = study.zones(profile_grade, bore_grade)
+    offset = study.profile_modification
+    if solver is None or solver.profile_limit < offset + pz:
+        solver = PerturbationSolver(drive, offset + pz)
+    patterns = {name: np.concatenate([p, np.ones(bores)]) for name, p in _patterns(z1).items()}
+    if bores:
+        patterns["uniform profile at the limit, alternating bores"] = np.concatenate(
+            [np.ones(z1), np.arange(bores) % 2]
+        )
+    for k, start in enumerate(starts or []):
+        profile = np.clip((np.asarray(start[0], float) - offset) / pz, 0, 1) if pz > 0 else np.zeros(z1)
+        bore = np.clip(np.asarray(start[1], float) / bz, 0, 1) if bores and bz > 0 else np.ones(bores)
+        patterns[f"Monte Carlo sample {start[2]}" if len(start) > 2 else f"start {k}"] = np.concatenate([profile, bore])
+    evaluations = 0
+
+    def evaluate(fractions: np.ndarray) -> dict:
+        nonlocal evaluations
+        evaluations += len(fractions)
+        profile = offset + pz * fractions[:, :z1]
+        clearance = bz * fractions[:, z1:] + drive.designed_bore_clearance if bores else None
+        return solver.solve(np.minimum(profile, solver.profile_limit), clearance)
+
+    names = list(patterns)
+    table = np.array([patterns[n] for n in names])
+    first = evaluate(table)
+    out: dict = {"profile_grade": profile_grade, "bore_grade": bore_grade}
+    for metric in ("fluctuation_percent", "lost_motion_arcmin"):
+        if metric == "lost_motion_arcmin" and not bores:
+            continue
+        values = np.nan_to_num(first[metric], nan=-np.inf)
+        best = int(np.argmax(values))
+        current, value, label = table[best].copy(), float(values[best]), names[best]
+        taken = 0
+        size = z1 + (bores if metric == "lost_motion_arcmin" else 0)
+        while taken < steps and math.isfinite(value):
+            moves = np.repeat(current[None, :], size, axis=0)
+            moves[np.arange(size), np.arange(size)] = np.where(current[:size] >= 0.5, 0.0, 1.0)
+            tried = np.nan_to_num(evaluate(moves)[metric], nan=-np.inf)
+            k = int(np.argmax(tried))
+            if not tried[k] > value * (1 + 1e-9):
+                break
+            current, value, taken = moves[k], float(tried[k]), taken + 1
+        if taken:
+            label = f"{label}, then {taken} local move{'s' if taken > 1 else ''}"
+        profile = offset + pz * current[:z1]
+        clearance = bz * current[z1:] if bores else None
+        exact = float(getattr(solve(drive, profile[None, :], clearance[None, :] if bores else None), metric)[0])
+        uniform_index = names.index("uniform at the zone limit (the paper's case)")
+        out[metric] = {
+            "uniform": float(first[metric][uniform_index]),
+            "search": exact,
+            "pattern": label,
+            "profile_error_mm": profile.tolist(),
+            "bore_error_mm": clearance.tolist() if bores else None,
+        }
+    out["evaluations"] = evaluations
+    out["patterns_tried"] = names
+    return out

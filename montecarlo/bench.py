@@ -57,17 +57,10 @@ def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str,
 
     from .engine import Chunk, fast_solver, run_chunk
     from .kinematics import solve
-    from .reproduce import table1_drive
     from .sampling import BLOCK, Distribution, block_generator, draw_block
-    from .study import Limits, Study
 
-    drive = table1_drive(43)
-    study = Study(
-        path=Path("<bench>"), text="", name="bench", title="bench", seed=1, samples=samples, drive=drive,
-        profile_modification=0.0, profile_grades=(7,), bore_grades=(7,), profile_distribution=Distribution(),
-        bore_distribution=Distribution(), tooth_to_tooth=1.0, limits=Limits(5.0, 3.0, 0.9, 0.95),
-        profile_cost={7: 2.0}, bore_cost={7: 2.0},
-    )  # fmt: skip
+    study = bench_study(samples)
+    drive = study.drive
     start = time.perf_counter()
     solver = fast_solver(study)
     build = time.perf_counter() - start
@@ -86,3 +79,108 @@ def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str,
     exact_rate = exact_samples / exact
     return {"samples": blocks * BLOCK, "table_build_s": build, "fast_samples_per_s": fast_rate,
             "exact_samples_per_s": exact_rate, "speed_up": fast_rate / exact_rate}  # fmt: skip
+
+
+def bench_study(samples: int):
+    """The benchmark study: Table 1 drive, IT7/IT7, uniform and fully per-tooth errors."""
+    from .reproduce import table1_drive
+    from .sampling import Distribution
+    from .study import Limits, Study
+
+    return Study(
+        path=Path("<bench>"), text="", name="bench", title="bench", seed=1, samples=samples, drive=table1_drive(43),
+        profile_modification=0.0, profile_grades=(7,), bore_grades=(7,), profile_distribution=Distribution(),
+        bore_distribution=Distribution(), tooth_to_tooth=1.0, limits=Limits(5.0, 3.0, 0.9, 0.95),
+        profile_cost={7: 2.0}, bore_cost={7: 2.0},
+    )  # fmt: skip
+
+
+_SOLVE_ONE_CHUNK = """
+import resource
+from montecarlo.bench import bench_study
+from montecarlo.engine import Chunk, fast_solver, run_chunk
+study = bench_study(2500)
+run_chunk(study, fast_solver(study), Chunk(7, 7, 0, 5, 2500))
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+_ASSEMBLE = """
+import resource, sys
+from pathlib import Path
+from montecarlo.analysis import analyse_run
+from montecarlo.bench import bench_study
+from montecarlo.engine import plan, recommend, summarise
+from montecarlo.runner import _gather
+study = bench_study(int(sys.argv[1]))
+folder = Path(sys.argv[2])
+chunks = plan(study, 2500)
+samples = _gather(folder / "chunks", chunks, folder / "samples.parquet")
+cells = summarise(study, samples)
+chosen, _ = recommend(study, cells)
+analyse_run(study, cells, samples, chosen)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def bench_memory(samples: int = 1_000_000) -> dict[str, float]:
+    """Peak resident memory of a run's two parts, each in a fresh interpreter [MiB].
+
+    * one chunk (2,500 samples) through the fast solver and the run-time check: what
+      each worker holds, whatever the study's size;
+    * the end of a run of ``samples`` samples of the Table 1 drive: every checkpoint
+      streamed into ``samples.parquet``, the summary and the analysis. The checkpoints
+      hold real sampled errors (the bulk of the bytes) and stand-in metrics, so this
+      part needs no hours of solving.
+    """
+    import numpy as np
+    import pandas as pd
+
+    from .engine import METRICS, plan
+    from .runner import write_parquet
+    from .sampling import BLOCK, block_generator, draw_block
+
+    chunk_kib = int(subprocess.run([sys.executable, "-c", _SOLVE_ONE_CHUNK], check=True, capture_output=True,
+                                   text=True).stdout.split()[-1])  # fmt: skip
+    study = bench_study(samples)
+    zone_p, zone_b = study.zones(7, 7)
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        for chunk in plan(study, 2500):
+            parts = [
+                draw_block(
+                    block_generator(1, 7, 7, b),
+                    BLOCK,
+                    43,
+                    8,
+                    zone_p,
+                    zone_b,
+                    study.profile_distribution,
+                    study.bore_distribution,
+                )
+                for b in range(chunk.first, chunk.first + chunk.blocks)
+            ]
+            profile = np.concatenate([p.profile for p in parts])[: chunk.samples]
+            bore = np.concatenate([p.bore for p in parts])[: chunk.samples]
+            rng = np.random.default_rng(chunk.first)
+            frame = pd.DataFrame(
+                {"sample": chunk.first * BLOCK + np.arange(chunk.samples), "profile_grade": 7, "bore_grade": 7,
+                 "profile_error_mm": list(profile), "bore_error_mm": list(bore),
+                 **{name: rng.gamma(4.0, 0.5, chunk.samples) for name in METRICS},
+                 "exact": False}
+            )  # fmt: skip
+            frame["passed"] = frame["fluctuation_percent"] < 5.0
+            write_parquet(Path(folder) / "chunks" / f"{chunk.key}.parquet", frame)
+        written = time.perf_counter() - start
+        start = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", _ASSEMBLE, str(samples), folder], check=True, capture_output=True,
+                             text=True)  # fmt: skip
+        assemble = time.perf_counter() - start
+        size = (Path(folder) / "samples.parquet").stat().st_size
+    return {
+        "samples": samples,
+        "chunk_peak_mib": chunk_kib / 1024,
+        "assemble_peak_mib": int(out.stdout.split()[-1]) / 1024,
+        "assemble_s": assemble,
+        "checkpoints_written_s": written,
+        "samples_parquet_mib": size / 2**20,
+    }

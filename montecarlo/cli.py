@@ -123,6 +123,12 @@ def _parser() -> argparse.ArgumentParser:
 
     bench = commands.add_parser("bench", help="measure the solver's speed")
     bench.add_argument("--repeats", type=int, default=3, help="runs of the timed command (default 3)")
+    bench.add_argument(
+        "--memory",
+        type=_whole(10_000, 10_000_000),
+        metavar="SAMPLES",
+        help="also measure peak memory of a run of SAMPLES samples (for example 1000000)",
+    )
     return parser
 
 
@@ -339,6 +345,17 @@ def _bench(args: argparse.Namespace) -> int:
         f"check (target 20,000); exact solver {mc['exact_samples_per_s']:.1f} samples/s; speed-up "
         f"{mc['speed_up']:,.0f}x; tables built in {mc['table_build_s']:.1f} s"
     )
+    if args.memory:
+        from .bench import bench_memory
+
+        mem = bench_memory(args.memory)
+        print(
+            f"memory: one chunk of 2,500 samples (per worker, any study size) peaks at "
+            f"{mem['chunk_peak_mib']:,.0f} MiB; "
+            f"the end of a {mem['samples']:,}-sample run (samples.parquet of {mem['samples_parquet_mib']:,.0f} MiB, "
+            f"summary, analysis) peaks at {mem['assemble_peak_mib']:,.0f} MiB in {mem['assemble_s']:.0f} s "
+            f"(target: under 2 GiB)"
+        )
     return EXIT_OK
 
 

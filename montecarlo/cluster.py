@@ -49,9 +49,14 @@ def client(scheduler: str | None = None, workers: int = 2, say: Callable[[str], 
 
     say = say or (lambda message: None)
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=logging.ERROR
-        )
+        import dask
+
+        # Dask's default MALLOC_TRIM_THRESHOLD_ slows the solver down (see runner._tune_malloc).
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                silence_logs=logging.ERROR,
+            )  # fmt: skip
         try:
             with Client(cluster) as c:
                 say(f"local Dask cluster of {workers} worker processes; dashboard {c.dashboard_link}")

@@ -95,7 +95,7 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
         generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block)
         errors = draw_block(
             generator, BLOCK, drive.z1, bores, profile_zone, bore_zone, study.profile_distribution,
-            study.bore_distribution, study.tooth_to_tooth, study.profile_modification,
+            study.bore_distribution, study.tooth_to_tooth, study.profile_modification, study.sampling,
         )  # fmt: skip
         profiles.append(errors.profile)
         clearances.append(errors.bore)
@@ -175,6 +175,11 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
             "cost": study.cost(int(pg), int(bg)),
             "exact_share": float(group["exact"].mean()),
         }
+        if study.sampling == "sobol":
+            extra = _replicate_interval(group, alpha)
+            low_t, high_t = extra.pop("_interval")
+            extra.update(yield_wilson_low=cell["yield_ci_low"], yield_wilson_high=cell["yield_ci_high"])
+            cell.update(extra, yield_ci_low=low_t, yield_ci_high=high_t)
         for name in ("fluctuation_percent", "lost_motion_arcmin", "te_pp_arcsec"):
             values = group[name].to_numpy()
             if np.all(np.isnan(values)):
@@ -187,6 +192,27 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
         cell["worst_sample"] = int(group["sample"].to_numpy()[np.argmax(np.nan_to_num(worst, posinf=np.inf))])
         cells.append(cell)
     return cells
+
+
+def _replicate_interval(group: pd.DataFrame, alpha: float) -> dict:
+    """Randomised QMC: each block of :data:`BLOCK` samples is an independent scrambled
+    Sobol' replicate; the yield's error estimate is the spread of the block yields, and
+    its interval a Student t interval over the replicates (it replaces Wilson's, which
+    assumes independent samples)."""
+    from scipy.stats import t
+
+    blocks = group["sample"].to_numpy() // BLOCK
+    passed = group["passed"].to_numpy()
+    estimates = np.array([passed[blocks == b].mean() for b in np.unique(blocks)])
+    r = estimates.size
+    mean = float(passed.mean())
+    se = float(estimates.std(ddof=1) / math.sqrt(r)) if r > 1 else math.inf
+    half = float(t.ppf(1 - alpha / 2, r - 1)) * se if r > 1 else math.inf
+    return {
+        "replicates": int(r),
+        "yield_qmc_se": se,
+        "_interval": (max(0.0, mean - half), min(1.0, mean + half)),
+    }
 
 
 def recommend(study: Study, cells: list[dict]) -> tuple[dict | None, str | None]:

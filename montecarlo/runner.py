@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -35,7 +36,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
-from .analysis import analyse_run, ratio_curves
+from .analysis import analyse_run, ratio_curves, worst_case_search
 from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
 from .errors import InputError
 from .study import Study
@@ -153,9 +154,29 @@ def inputs_digest(study: Study) -> str:
 _WORKER_SOLVER: dict = {}
 
 
+def _tune_malloc() -> None:
+    """Undo a worker's ``MALLOC_TRIM_THRESHOLD_`` (Dask sets it for its workers).
+
+    Setting it turns off glibc's adaptive mmap threshold, so every large temporary array
+    becomes a fresh mmap with its page faults: a chunk ran 1.4-1.7 times slower so. Fixed
+    thresholds that keep such arrays on the heap restore the speed.
+    """
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 32 * 2**20)  # M_MMAP_THRESHOLD: arrays below 32 MiB from the heap
+        libc.mallopt(-1, 256 * 2**20)  # M_TRIM_THRESHOLD: keep up to 256 MiB of freed heap
+    except (OSError, AttributeError):
+        pass
+
+
 def _solve_chunk(study: Study, chunk: Chunk):
     key = (study.drive, study.profile_limit)
     if key not in _WORKER_SOLVER:
+        _tune_malloc()
         _WORKER_SOLVER.clear()
         _WORKER_SOLVER[key] = fast_solver(study)
     return run_chunk(study, _WORKER_SOLVER[key], chunk)
@@ -184,10 +205,18 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                 with client(None, workers, say=say) as c:
                     run_chunks(c, _solve_chunk, study, chunks, on_result)
                 return
+            # At most two chunks per worker in flight, taken in plan order: memory stays
+            # bounded by the chunk size however many samples the study has.
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(_solve_chunk, study, chunk): chunk for chunk in chunks}
-                for future in futures:  # in plan order: checkpoints are written as results come
-                    on_result(futures[future], future.result())
+                pending: deque = deque()
+                for chunk in chunks:
+                    pending.append((chunk, pool.submit(_solve_chunk, study, chunk)))
+                    if len(pending) >= 2 * workers:
+                        done, future = pending.popleft()
+                        on_result(done, future.result())
+                while pending:
+                    done, future = pending.popleft()
+                    on_result(done, future.result())
             return
         solver = fast_solver(study) if chunks else None
         for chunk in chunks:
@@ -298,16 +327,29 @@ def run_study(
 
         compute(todo, finished)
 
-        samples = pd.concat([pd.read_parquet(checkpoints / f"{c.key}.parquet") for c in chunks], ignore_index=True)
-        samples = samples.sort_values(["profile_grade", "bore_grade", "sample"], kind="stable", ignore_index=True)
+        # One chunk at a time into samples.parquet; only the metrics stay in memory.
+        ordered = sorted(chunks, key=lambda c: (c.profile_grade, c.bore_grade, c.first))
+        samples = _gather(checkpoints, ordered, folder / "samples.parquet")
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
         say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
         decisions = analyse_run(study, cells, samples, chosen)
         focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
-        write_parquet(folder / "curves.parquet", ratio_curves(study, samples, focus))
+        worst_profile, worst_bore = _worst_errors(checkpoints, ordered, focus)
+        write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus))
+        say(f"{study.name}: searching the worst error pattern inside the IT{focus['profile_grade']}/"
+            f"IT{focus['bore_grade']} zones")  # fmt: skip
+        search = worst_case_search(
+            study,
+            focus["profile_grade"],
+            focus["bore_grade"],
+            starts=[(worst_profile, worst_bore, focus["worst_sample"])],
+        )
+        for metric in ("fluctuation_percent", "lost_motion_arcmin"):
+            if metric in search:
+                search[metric]["monte_carlo_max"] = focus.get(f"{metric}_max")
+        decisions["worst_case"] = search
         result = summary(study, cells, chosen, reason, decisions)
-        write_parquet(folder / "samples.parquet", samples)
         write_parquet(folder / "results.parquet", pd.DataFrame(cells))
         write_text(folder / "summary.json", json.dumps(result, indent=2, allow_nan=False, default=_json_default))
         finished = time.time()
@@ -343,6 +385,51 @@ def run_study(
             report(folder)
         write_text(folder / "provenance.json", json.dumps(provenance, indent=2, default=_json_default))
         return RunResult(folder, result)
+
+
+ERRORS = ("profile_error_mm", "bore_error_mm")
+
+
+def _gather(checkpoints: Path, chunks: list[Chunk], target: Path) -> pd.DataFrame:
+    """Write the chunks' samples into ``target`` in order, one chunk in memory at a time.
+
+    Returns every column but the sampled errors (the per-tooth lists are most of the
+    bytes), which is all the summary needs.
+    """
+    import pyarrow.parquet as pq
+
+    metrics: list[pd.DataFrame] = []
+
+    def write(path: Path) -> None:
+        writer = None
+        try:
+            for chunk in chunks:
+                table = pq.read_table(checkpoints / f"{chunk.key}.parquet")
+                if writer is None:
+                    writer = pq.ParquetWriter(path, table.schema)
+                writer.write_table(table)
+                metrics.append(table.drop_columns(list(ERRORS)).to_pandas())
+        finally:
+            if writer is not None:
+                writer.close()
+
+    _atomic_write(target, write)
+    return pd.concat(metrics, ignore_index=True)
+
+
+def _worst_errors(checkpoints: Path, chunks: list[Chunk], cell: dict) -> tuple[list[float], list[float]]:
+    """Profile and bore errors of a cell's worst sample, read from the chunk that holds it."""
+    from .sampling import BLOCK
+
+    sample = cell["worst_sample"]
+    for chunk in chunks:
+        if (chunk.profile_grade, chunk.bore_grade) == (cell["profile_grade"], cell["bore_grade"]) and (
+            chunk.first * BLOCK <= sample < chunk.first * BLOCK + chunk.samples
+        ):
+            frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *ERRORS])
+            row = frame.loc[frame["sample"] == sample].iloc[0]
+            return list(row["profile_error_mm"]), list(row["bore_error_mm"])
+    raise KeyError(f"sample {sample} of IT{cell['profile_grade']}/IT{cell['bore_grade']} is in no chunk")
 
 
 def _json_default(value):
@@ -382,7 +469,11 @@ def summary(
             "target_yield": study.limits.target_yield,
             "confidence": study.limits.confidence,
         },
-        "yield_interval": {"method": "wilson", "confidence": study.limits.confidence},
+        "yield_interval": {
+            "method": "wilson" if study.sampling == "random" else "student t over scrambled Sobol' replicates",
+            "confidence": study.limits.confidence,
+        },
+        "sampling": study.sampling,
         "cells": _json_safe(cells),
         "recommended": _json_safe(chosen),
         **({"reason": reason} if chosen is None else {}),

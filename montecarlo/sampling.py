@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import truncnorm
+from scipy.stats import qmc, truncnorm
 
 from .tolerances import GRADES, grade_name
 
@@ -31,6 +31,7 @@ BLOCK = 500
 """Samples per random-number block; a chunk of work is a whole number of blocks."""
 
 KINDS = ("uniform", "normal", "worst", "empirical")
+SAMPLING_METHODS = ("random", "sobol")
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,7 @@ def draw_block(
     bore: Distribution,
     tooth_to_tooth: float = 1.0,
     profile_offset: float = 0.0,
+    method: str = "random",
 ) -> Errors:
     """Draw one block of errors.
 
@@ -152,8 +154,17 @@ def draw_block(
         Independent share of the profile zone, ``0 <= t <= 1``.
     profile_offset : float
         Designed equidistant modification added to every lobe [mm].
+    method : {"random", "sobol"}
+        ``sobol``: the block is one scrambled Sobol' sequence (scipy.stats.qmc), seeded
+        from ``generator``: randomised quasi-Monte Carlo, each block an independent
+        replicate, so the spread of the block estimates is the error estimate.
     """
-    u = generator.random((samples, 1 + z1 + bores))  # one fixed layout: common, teeth, bores
+    dimension = 1 + z1 + bores  # one fixed layout: common, teeth, bores
+    if method == "sobol":
+        sobol = qmc.Sobol(dimension, scramble=True, seed=generator)
+        u = sobol.random_base2(max(0, math.ceil(math.log2(samples))))[:samples]
+    else:
+        u = generator.random((samples, dimension))
     common = (1.0 - tooth_to_tooth) * profile_zone * profile.quantile(u[:, :1])
     teeth = tooth_to_tooth * profile_zone * profile.quantile(u[:, 1 : 1 + z1])
     clearance = bore_zone * bore.quantile(u[:, 1 + z1 :])

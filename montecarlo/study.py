@@ -26,7 +26,7 @@ from pathlib import Path
 from .errors import InputError
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error
-from .sampling import Distribution, read_fractions
+from .sampling import BLOCK, SAMPLING_METHODS, Distribution, read_fractions
 from .tolerances import ToleranceError, bore_zone, grade_name, profile_zone
 
 MAX_SAMPLES = 10_000_000
@@ -41,7 +41,7 @@ _KEYS = {
     },
     "tolerances": {
         "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
-        "empirical_profile", "empirical_bore",
+        "empirical_profile", "empirical_bore", "sampling",
     },
     "limits": {"fluctuation_percent", "lost_motion_arcmin", "target_yield", "confidence"},
     "cost": {"profile", "bore"},
@@ -94,6 +94,7 @@ class Study:
     limits: Limits
     profile_cost: dict[int, float]
     bore_cost: dict[int, float]
+    sampling: str = "random"  # "random" (pseudo-random) or "sobol" (randomised quasi-Monte Carlo)
 
     @property
     def digest(self) -> str:
@@ -251,6 +252,16 @@ def load_study(path: str | Path) -> Study:
     if not 0.0 <= share <= 1.0:
         raise reader.fail("tolerances.tooth_to_tooth", f"must lie in [0, 1], got {share:g}")
 
+    sampling = tol.get("sampling", "random")
+    if sampling not in SAMPLING_METHODS:
+        raise reader.fail("tolerances.sampling", f"must be one of {', '.join(SAMPLING_METHODS)}, got {sampling!r}")
+    if sampling == "sobol" and samples < 2 * BLOCK:
+        raise reader.fail(
+            "study.samples",
+            f"sampling = 'sobol' needs at least {2 * BLOCK:,} samples (two scrambled blocks of {BLOCK}, "
+            f"whose spread is the error estimate), got {samples:,}",
+        )
+
     lim = data.get("limits", {})
     fluctuation = reader.number(lim, "limits", "fluctuation_percent", default=1.0)
     lost_motion = reader.number(lim, "limits", "lost_motion_arcmin")
@@ -272,6 +283,7 @@ def load_study(path: str | Path) -> Study:
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
         profile_distribution=profile_distribution, bore_distribution=bore_distribution, tooth_to_tooth=share,
         limits=Limits(fluctuation, lost_motion, target, confidence), profile_cost=profile_cost, bore_cost=bore_cost,
+        sampling=sampling,
     )  # fmt: skip
 
 

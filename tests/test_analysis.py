@@ -294,3 +294,21 @@ def test_allowable_command_bad_input_is_one_line_and_exit_2(tmp_path, capsys, ar
     assert code == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_worst_case_search_beats_the_uniform_case_and_its_start(small):
+    from montecarlo.analysis import worst_case_search
+    from montecarlo.sampling import block_generator, draw_block
+
+    pz, bz = small.zones(8, 7)
+    start = draw_block(block_generator(1, 8, 7, 0), 1, 25, 6, pz, bz, Distribution(), Distribution(), 1.0)
+    start_value = solve(small.drive, start.profile, start.bore).fluctuation_percent[0]
+    found = worst_case_search(small, 8, 7, starts=[(start.profile[0], start.bore[0], 0)], steps=3)
+    f = found["fluctuation_percent"]
+    assert f["search"] >= max(f["uniform"], start_value) * (1 - 1e-4)
+    assert f["search"] > 2 * f["uniform"]  # per-tooth patterns are far worse than the paper's uniform case
+    exact = solve(small.drive, np.array(f["profile_error_mm"])[None, :]).fluctuation_percent[0]
+    assert exact == pytest.approx(f["search"])
+    assert max(f["profile_error_mm"]) <= pz * (1 + 1e-12)
+    lm = found["lost_motion_arcmin"]
+    assert lm["search"] >= lm["uniform"] * (1 - 1e-6)

@@ -58,3 +58,36 @@ def test_blocks_are_independent_of_everything_but_their_key():
     assert not np.array_equal(a, block_generator(11, 6, 7, 5).random(5))
     assert not np.array_equal(a, block_generator(11, 7, 6, 4).random(5))
     assert not np.array_equal(a, block_generator(12, 6, 7, 4).random(5))
+
+
+def test_sobol_blocks_are_reproducible_and_more_even_than_random():
+    uniform = Distribution()
+
+    def block(method, b):
+        return draw_block(block_generator(3, 7, 7, b), BLOCK, 43, 8, 1.0, 1.0, uniform, uniform, 1.0, 0.0, method)
+
+    np.testing.assert_array_equal(block("sobol", 0).profile, block("sobol", 0).profile)
+    assert not np.array_equal(block("sobol", 0).profile, block("sobol", 1).profile)
+    sobol, random = block("sobol", 0).profile, block("random", 0).profile
+    assert sobol.min() >= 0 and sobol.max() < 1
+    # Mean of every coordinate: Sobol' points are far more even than random ones.
+    assert np.abs(sobol.mean(axis=0) - 0.5).max() < 0.25 * np.abs(random.mean(axis=0) - 0.5).max()
+
+
+def test_sobol_replicate_interval_covers_a_known_probability_at_its_rate():
+    import pandas as pd
+
+    from montecarlo.engine import _replicate_interval
+
+    p, replicates, trials, covered = 0.3, 4, 200, 0
+    uniform = Distribution()
+    for seed in range(trials):
+        passed = np.concatenate([
+            draw_block(block_generator(seed, 7, 7, b), BLOCK, 3, 0, 1.0, 0.0, uniform, uniform, 1.0, 0.0, "sobol")
+            .profile[:, 0] < p
+            for b in range(replicates)
+        ])  # fmt: skip
+        frame = pd.DataFrame({"sample": np.arange(passed.size), "passed": passed})
+        low, high = _replicate_interval(frame, 0.05)["_interval"]
+        covered += low <= p <= high
+    assert 0.90 <= covered / trials <= 1.0  # 95 % nominal

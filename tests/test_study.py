@@ -43,6 +43,8 @@ BAD = [
     ("fluctuation_percent = 3.0", "fluctuation_percent = -3.0", "limits.fluctuation_percent"),
     ("lost_motion_arcmin = 4.0", "lost_motion_arcmin = inf", "limits.lost_motion_arcmin"),
     ("[study]", "[study\n", "not valid TOML"),
+    ('distribution = "uniform"', 'distribution = "uniform"\nsampling = "halton"', "tolerances.sampling"),
+    ('distribution = "uniform"', 'distribution = "uniform"\nsampling = "sobol"', "study.samples"),  # 600 < 2 blocks
 ]
 
 
