@@ -274,17 +274,20 @@ class Allowable:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _coarsest(
-    zone, allowable: float, measure, limit: float
-) -> tuple[int | None, float | None, float | None, float | None]:
-    """The coarsest grade whose zone ``zone(G)`` meets the limit, by the exact ``measure``."""
+def _coarsest(zone, allowable: float, measure, limit: float) -> dict:
+    """The coarsest grade whose zone ``zone(G)`` meets the limit, by the exact ``measure``.
+
+    Returns the :class:`Allowable` fields ``grade, grade_zone_mm, grade_value,
+    coarser_value`` (the measure at that grade and one grade coarser).
+    """
     grades = [g for g in IT_GRADES if zone(g) is not None and zone(g) <= allowable * (1 + 1e-12)]
     for grade in sorted(grades, reverse=True):
         value = measure(zone(grade))
         if value <= limit:
             coarser = zone(grade + 1) if grade + 1 in IT_GRADES else None
-            return grade, zone(grade), value, (measure(coarser) if coarser is not None else None)
-    return None, None, None, None
+            return {"grade": grade, "grade_zone_mm": zone(grade), "grade_value": value,
+                    "coarser_value": measure(coarser) if coarser is not None else None}  # fmt: skip
+    return {"grade": None, "grade_zone_mm": None, "grade_value": None, "coarser_value": None}
 
 
 def _root(function, low: float, high: float, what: str) -> float:
@@ -347,16 +350,12 @@ def allowable_bore(
         )
     start = max(estimate or 0.0, 1e-4) * 1.2
     allowable = _root(lambda c: measure(c) - limit, 0.0, start, f"{words} is not reachable")
-    grade, grade_zone, value, coarser = _coarsest(lambda g: _bore_zone_or_none(drive, g), allowable, measure, limit)
     return Allowable(
         feature="bore",
         criterion=f"{words}, profile error {profile_error_mm * 1000:g} µm on every tooth, every bore at the limit",
         estimate_mm=estimate,
         allowable_mm=allowable,
-        grade=grade,
-        grade_zone_mm=grade_zone,
-        grade_value=value,
-        coarser_value=coarser,
+        **_coarsest(lambda g: _bore_zone_or_none(drive, g), allowable, measure, limit),
         method="fitted surface, then the exact solver's root (uniform worst case)",
         details={"fit": fit.as_dict(), "figure": name, "limit": limit, "at_zero_clearance": at_zero},
     )
@@ -390,18 +389,12 @@ def allowable_profile(drive: Drive, fluctuation_percent: float) -> Allowable:
         allowable = top
     else:
         allowable = brentq(lambda d: measure(d) - fluctuation_percent, 0.0, top, xtol=1e-12, rtol=1e-12)
-    grade, grade_zone, value, coarser = _coarsest(
-        lambda g: _profile_zone_or_none(drive, g), allowable, measure, fluctuation_percent
-    )
     return Allowable(
         feature="profile",
         criterion=f"fluctuation ≤ {fluctuation_percent:g} %, the same error on every tooth",
         estimate_mm=None,
         allowable_mm=allowable,
-        grade=grade,
-        grade_zone_mm=grade_zone,
-        grade_value=value,
-        coarser_value=coarser,
+        **_coarsest(lambda g: _profile_zone_or_none(drive, g), allowable, measure, fluctuation_percent),
         method="the exact solver's root (uniform worst case)",
     )
 
@@ -496,7 +489,11 @@ def allowable_for_yield(
             else:
                 hi = middle
     allowable = lo
-    grade, grade_zone, value, coarser = _coarsest(zone_of, allowable, lambda z: -lower_bound(z)[0], -target)
+    # The yield's lower bound must reach the target: "measure ≤ limit" on its negative.
+    grading = _coarsest(zone_of, allowable, lambda z: -lower_bound(z)[0], -target)
+    for key in ("grade_value", "coarser_value"):
+        grading[key] = -grading[key] if grading[key] is not None else None
+    grade_zone = grading["grade_zone_mm"]
     # Confirm the fast path at the chosen grade with the exact solver on 20 of its samples.
     confirmation = None
     if grade_zone is not None:
@@ -520,10 +517,7 @@ def allowable_for_yield(
         ),
         estimate_mm=None,
         allowable_mm=allowable,
-        grade=grade,
-        grade_zone_mm=grade_zone,
-        grade_value=-value if value is not None else None,
-        coarser_value=-coarser if coarser is not None else None,
+        **grading,
         method=f"bisection on the fast solver with {samples} common random samples, exact solver check",
         details={"samples": samples, "exact_check": confirmation},
     )

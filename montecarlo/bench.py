@@ -95,20 +95,31 @@ def bench_study(samples: int):
     )  # fmt: skip
 
 
+def peak_kib() -> int:
+    """This process's peak resident memory [KiB]: ``VmHWM`` (``ru_maxrss`` would also
+    count the parent's memory at ``fork``, which Linux carries over into the child)."""
+    with open("/proc/self/status", encoding="ascii") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 _SOLVE_ONE_CHUNK = """
-import resource
-from montecarlo.bench import bench_study
+from montecarlo.bench import bench_study, peak_kib
 from montecarlo.engine import Chunk, fast_solver, run_chunk
 study = bench_study(2500)
 run_chunk(study, fast_solver(study), Chunk(7, 7, 0, 5, 2500))
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(peak_kib())
 """
 
 _ASSEMBLE = """
-import resource, sys
+import sys
 from pathlib import Path
 from montecarlo.analysis import analyse_run
-from montecarlo.bench import bench_study
+from montecarlo.bench import bench_study, peak_kib
 from montecarlo.engine import plan, recommend, summarise
 from montecarlo.runner import _gather
 study = bench_study(int(sys.argv[1]))
@@ -116,9 +127,10 @@ folder = Path(sys.argv[2])
 chunks = plan(study, 2500)
 samples = _gather(folder / "chunks", chunks, folder / "samples.parquet")
 cells = summarise(study, samples)
+print(peak_kib())
 chosen, _ = recommend(study, cells)
 analyse_run(study, cells, samples, chosen)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(peak_kib())
 """
 
 
@@ -179,6 +191,7 @@ def bench_memory(samples: int = 1_000_000) -> dict[str, float]:
     return {
         "samples": samples,
         "chunk_peak_mib": chunk_kib / 1024,
+        "summary_peak_mib": int(out.stdout.split()[-2]) / 1024,
         "assemble_peak_mib": int(out.stdout.split()[-1]) / 1024,
         "assemble_s": assemble,
         "checkpoints_written_s": written,

@@ -352,8 +352,9 @@ def _bench(args: argparse.Namespace) -> int:
         print(
             f"memory: one chunk of 2,500 samples (per worker, any study size) peaks at "
             f"{mem['chunk_peak_mib']:,.0f} MiB; "
-            f"the end of a {mem['samples']:,}-sample run (samples.parquet of {mem['samples_parquet_mib']:,.0f} MiB, "
-            f"summary, analysis) peaks at {mem['assemble_peak_mib']:,.0f} MiB in {mem['assemble_s']:.0f} s "
+            f"the end of a {mem['samples']:,}-sample run: samples.parquet ({mem['samples_parquet_mib']:,.0f} MiB) "
+            f"and the summary peak at {mem['summary_peak_mib']:,.0f} MiB, with the analysis at "
+            f"{mem['assemble_peak_mib']:,.0f} MiB, in {mem['assemble_s']:.0f} s "
             f"(target: under 2 GiB)"
         )
     return EXIT_OK

@@ -26,6 +26,7 @@ METRICS = ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_ra
 CHECK_LIMITS = {"fluctuation_percent": 0.005, "lost_motion_arcmin": 0.001}  # relative, issue 3
 CHECK_SHARE = 0.005  # at least this share of the samples, and at least CHECK_MINIMUM per run
 CHECK_MINIMUM = 20
+SOLVE_BATCH = 250  # samples through the fast solver at once (its memory grows with them)
 
 
 class CheckError(RuntimeError):
@@ -105,7 +106,7 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
     sample = np.concatenate(ids)[: chunk.samples]
 
     designed = drive.designed_bore_clearance
-    result = solver.solve(profile, clearance + designed if bores else None)
+    result = _solve_in_batches(solver, profile, clearance + designed if bores else None)
 
     # The run-time check: a few samples again through the exact solver.
     check_generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, 10**9 + chunk.first)
@@ -146,6 +147,17 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
     )
     frame["passed"] = passes(study, frame)
     return frame, check
+
+
+def _solve_in_batches(solver: PerturbationSolver, profile: np.ndarray, clearance: np.ndarray | None) -> dict:
+    """The fast solver over ``SOLVE_BATCH`` samples at a time: its work arrays grow with
+    samples × angles × pins (about 1.3 MB a sample for z1 = 43), so a chunk's memory stays
+    bounded whatever its size. Samples are solved independently: batching changes nothing."""
+    parts = [
+        solver.solve(profile[i : i + SOLVE_BATCH], None if clearance is None else clearance[i : i + SOLVE_BATCH])
+        for i in range(0, len(profile), SOLVE_BATCH)
+    ]
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
 
 
 def passes(study: Study, frame: pd.DataFrame) -> np.ndarray:

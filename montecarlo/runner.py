@@ -332,23 +332,7 @@ def run_study(
         samples = _gather(checkpoints, ordered, folder / "samples.parquet")
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
-        say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
-        decisions = analyse_run(study, cells, samples, chosen)
-        focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
-        worst_profile, worst_bore = _worst_errors(checkpoints, ordered, focus)
-        write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus))
-        say(f"{study.name}: searching the worst error pattern inside the IT{focus['profile_grade']}/"
-            f"IT{focus['bore_grade']} zones")  # fmt: skip
-        search = worst_case_search(
-            study,
-            focus["profile_grade"],
-            focus["bore_grade"],
-            starts=[(worst_profile, worst_bore, focus["worst_sample"])],
-        )
-        for metric in ("fluctuation_percent", "lost_motion_arcmin"):
-            if metric in search:
-                search[metric]["monte_carlo_max"] = focus.get(f"{metric}_max")
-        decisions["worst_case"] = search
+        decisions = _decide(study, cells, samples, chosen, checkpoints, ordered, folder, say)
         result = summary(study, cells, chosen, reason, decisions)
         write_parquet(folder / "results.parquet", pd.DataFrame(cells))
         write_text(folder / "summary.json", json.dumps(result, indent=2, allow_nan=False, default=_json_default))
@@ -388,6 +372,23 @@ def run_study(
 
 
 ERRORS = ("profile_error_mm", "bore_error_mm")
+
+
+def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> dict:
+    """The analysis of a finished run, its ratio curves and the worst-pattern search."""
+    say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
+    decisions = analyse_run(study, cells, samples, chosen)
+    focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
+    worst_profile, worst_bore = _worst_errors(checkpoints, chunks, focus)
+    write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus))
+    pg, bg = focus["profile_grade"], focus["bore_grade"]
+    say(f"{study.name}: searching the worst error pattern inside the IT{pg}/IT{bg} zones")
+    search = worst_case_search(study, pg, bg, starts=[(worst_profile, worst_bore, focus["worst_sample"])])
+    for metric in ("fluctuation_percent", "lost_motion_arcmin"):
+        if metric in search:
+            search[metric]["monte_carlo_max"] = focus.get(f"{metric}_max")
+    decisions["worst_case"] = search
+    return decisions
 
 
 def _gather(checkpoints: Path, chunks: list[Chunk], target: Path) -> pd.DataFrame:

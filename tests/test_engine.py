@@ -116,3 +116,17 @@ def test_chunk_size_does_not_change_the_samples(small, small_solver):
     )
     pd.testing.assert_frame_equal(one, halves)
     assert passes(study, one).dtype == bool
+
+
+def test_batched_fast_solve_equals_one_solve(small, small_solver):
+    from montecarlo.engine import SOLVE_BATCH, _solve_in_batches
+    from montecarlo.sampling import block_generator, draw_block
+
+    pz, bz = small.zones(8, 7)
+    count = SOLVE_BATCH + 40
+    errors = draw_block(block_generator(5, 8, 7, 0), count, 25, 6, pz, bz, Distribution(), Distribution(), 0.3)
+    clearance = errors.bore + small.drive.designed_bore_clearance
+    whole = small_solver.solve(errors.profile, clearance)
+    batched = _solve_in_batches(small_solver, errors.profile, clearance)
+    for name in whole:
+        np.testing.assert_array_equal(batched[name], whole[name], err_msg=name)
