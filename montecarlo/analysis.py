@@ -704,6 +704,7 @@ def analyse_run(study, cells: list[dict], samples: pd.DataFrame, chosen: dict | 
     out["focus"] = [cell["profile_grade"], cell["bore_grade"]]
     if paper_surface(drive) is not None:  # the seed's drive: compare with its tables
         out["reproduction"] = reproduction_rows()
+        out["fluctuation_model"] = fit_fluctuation_model(fluctuation_grid()).as_dict()
     return out
 
 

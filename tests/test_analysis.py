@@ -312,3 +312,14 @@ def test_worst_case_search_beats_the_uniform_case_and_its_start(small):
     assert max(f["profile_error_mm"]) <= pz * (1 + 1e-12)
     lm = found["lost_motion_arcmin"]
     assert lm["search"] >= lm["uniform"] * (1 - 1e-6)
+
+
+def test_fluctuation_model_of_the_exact_grid_depends_on_delta_over_m():
+    # Scaling a drive and its error by the same factor leaves the fluctuation unchanged,
+    # so the fitted exponents of δ and m must be opposite.
+    from montecarlo.analysis import fluctuation_grid
+
+    fit = fit_fluctuation_model(fluctuation_grid(modules=(1.0, 2.0), tooth_counts=(9, 25, 43)))
+    p, q = fit.coefficients["p"], fit.coefficients["q"]
+    assert p["value"] + q["value"] == pytest.approx(0.0, abs=0.02)
+    assert fit.rsquared > 0.99
