@@ -784,8 +784,8 @@ def worst_case_search(study, profile_grade: int, bore_grade: int, solver=None, s
     bore at its limit), plus any ``starts`` (say the Monte Carlo's worst samples); then a
     greedy local search from the best: each step tries moving every feature to the other
     end of its zone, one at a time, and keeps the best move, until no move helps or
-    ``steps`` are spent. Candidates go through the fast solver in batches; the winners are
-    confirmed by the exact solver.
+    ``steps`` are spent. Candidates go through the fast solver in batches (moves it cannot
+    vouch for are passed over); the winners are confirmed by the exact solver.
     """
     from .perturbation import PerturbationSolver
 
@@ -807,16 +807,17 @@ def worst_case_search(study, profile_grade: int, bore_grade: int, solver=None, s
         patterns[f"Monte Carlo sample {start[2]}" if len(start) > 2 else f"start {k}"] = np.concatenate([profile, bore])
     evaluations = 0
 
-    def evaluate(fractions: np.ndarray) -> dict:
+    def evaluate(fractions: np.ndarray, fallback: bool = True) -> dict:
         nonlocal evaluations
         evaluations += len(fractions)
         profile = offset + pz * fractions[:, :z1]
         clearance = bz * fractions[:, z1:] + drive.designed_bore_clearance if bores else None
-        return solver.solve(np.minimum(profile, solver.profile_limit), clearance)
+        return solver.solve(np.minimum(profile, solver.profile_limit), clearance, fallback=fallback)
 
     names = list(patterns)
     table = np.array([patterns[n] for n in names])
     first = evaluate(table)
+    uniform = solve(drive, offset + pz, bz if bores else None)  # the paper's case, exactly
     out: dict = {"profile_grade": profile_grade, "bore_grade": bore_grade}
     for metric in ("fluctuation_percent", "lost_motion_arcmin"):
         if metric == "lost_motion_arcmin" and not bores:
@@ -829,7 +830,9 @@ def worst_case_search(study, profile_grade: int, bore_grade: int, solver=None, s
         while taken < steps and math.isfinite(value):
             moves = np.repeat(current[None, :], size, axis=0)
             moves[np.arange(size), np.arange(size)] = np.where(current[:size] >= 0.5, 0.0, 1.0)
-            tried = np.nan_to_num(evaluate(moves)[metric], nan=-np.inf)
+            # Moves the tables cannot vouch for are passed over (the exact solver would
+            # cost seconds each); the pattern kept is confirmed exactly below.
+            tried = np.nan_to_num(evaluate(moves, fallback=False)[metric], nan=-np.inf)
             k = int(np.argmax(tried))
             if not tried[k] > value * (1 + 1e-9):
                 break
@@ -839,9 +842,8 @@ def worst_case_search(study, profile_grade: int, bore_grade: int, solver=None, s
         profile = offset + pz * current[:z1]
         clearance = bz * current[z1:] if bores else None
         exact = float(getattr(solve(drive, profile[None, :], clearance[None, :] if bores else None), metric)[0])
-        uniform_index = names.index("uniform at the zone limit (the paper's case)")
         out[metric] = {
-            "uniform": float(first[metric][uniform_index]),
+            "uniform": float(getattr(uniform, metric)[0]),
             "search": exact,
             "pattern": label,
             "profile_error_mm": profile.tolist(),

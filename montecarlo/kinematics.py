@@ -333,7 +333,14 @@ def _locate_switches(
         def fdf(phi: np.ndarray, i: np.ndarray, p=out_pin, q=in_pin, c=case) -> tuple[np.ndarray, np.ndarray]:
             cp = pin_contact(drive, phi, p[i], profile_error, c[i], direction)
             cq = pin_contact(drive, phi, q[i], profile_error, c[i], direction)
-            return direction * (cp.rotation - cq.rotation), direction * (cp.rate - cq.rate)
+            with np.errstate(invalid="ignore"):
+                f = direction * (cp.rotation - cq.rotation)
+                df = direction * (cp.rate - cq.rate)
+            # A contact that does not exist here cannot carry: the other pin does (f < 0
+            # while p carries); the NaN slope sends the step to bisection.
+            has_p, has_q = np.isfinite(cp.rotation), np.isfinite(cq.rotation)
+            f = np.where(has_p & ~has_q, -1.0, np.where(has_q & ~has_p, 1.0, f))
+            return f, df
 
         phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
         if not converged.all():

@@ -290,7 +290,9 @@ class PerturbationSolver:
             out.append(self._values(table, (where, slot), np.where(np.isfinite(xs), xs, 0.5)))
         return out[0], out[1], ok
 
-    def solve(self, profile_error: np.ndarray, bore_clearance: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def solve(
+        self, profile_error: np.ndarray, bore_clearance: np.ndarray | None = None, *, fallback: bool = True
+    ) -> dict[str, np.ndarray]:
         """Kinematic figures of each sample, as :func:`montecarlo.kinematics.solve` gives them.
 
         Parameters
@@ -299,12 +301,16 @@ class PerturbationSolver:
             Profile error of each lobe [mm], ``0 <= δ <= profile_limit``.
         bore_clearance : ndarray (S, N_cs) or None
             Total radial clearance of each bore [mm] (designed plus error).
+        fallback : bool
+            Solve the samples the tables cannot vouch for with the exact solver (default);
+            without it their figures are NaN (for searches that only need candidates).
 
         Returns
         -------
         dict of ndarray (S,)
             ``fluctuation_percent, te_pp_arcsec, phi0_rad, dphi_rad, lost_motion_arcmin``
-            and ``exact``, True where the exact solver gave the sample's values.
+            and ``exact``, True where the exact solver gave the sample's values (or,
+            without ``fallback``, where it would have).
         """
         drive = self.drive
         delta = np.asarray(profile_error, dtype=float)
@@ -335,7 +341,10 @@ class PerturbationSolver:
             )
             phi0, phib = self._backlash(delta, clearance, lag)
             result["phi0_rad"], result["dphi_rad"] = phi0, phib - phi0
-        if doubtful.any():
+        if doubtful.any() and not fallback:
+            for name in list(result):
+                result[name][doubtful] = np.nan
+        elif doubtful.any():
             rows = np.flatnonzero(doubtful)
             extra = None if clearance is None else clearance[rows] - drive.designed_bore_clearance
             exact = solve(drive, delta[rows], extra, angles_per_pitch=self.exact_angles_per_pitch)
