@@ -312,6 +312,19 @@ class _Switches:
     rates: np.ndarray  # (E, 2) dλ/dφ1 of the outgoing and the incoming pin
 
 
+def switch_gap(p_rotation: np.ndarray, q_rotation: np.ndarray, direction: int) -> np.ndarray:
+    """Which of two pins carries: negative while ``p`` does, positive once ``q`` does.
+
+    ``direction·(λ_p − λ_q)`` where both contacts exist. A contact that does not exist
+    (NaN, past a lobe tip) cannot carry, so the other pin does: −1 or +1 there; NaN
+    where neither exists.
+    """
+    with np.errstate(invalid="ignore"):
+        gap = direction * (p_rotation - q_rotation)
+    has_p, has_q = np.isfinite(p_rotation), np.isfinite(q_rotation)
+    return np.where(has_p & ~has_q, -1.0, np.where(has_q & ~has_p, 1.0, gap))
+
+
 def _locate_switches(
     drive: Drive, grid: np.ndarray, envelope: _Envelope, profile_error: np.ndarray, direction: int
 ) -> _Switches:
@@ -333,14 +346,8 @@ def _locate_switches(
         def fdf(phi: np.ndarray, i: np.ndarray, p=out_pin, q=in_pin, c=case) -> tuple[np.ndarray, np.ndarray]:
             cp = pin_contact(drive, phi, p[i], profile_error, c[i], direction)
             cq = pin_contact(drive, phi, q[i], profile_error, c[i], direction)
-            with np.errstate(invalid="ignore"):
-                f = direction * (cp.rotation - cq.rotation)
-                df = direction * (cp.rate - cq.rate)
-            # A contact that does not exist here cannot carry: the other pin does (f < 0
-            # while p carries); the NaN slope sends the step to bisection.
-            has_p, has_q = np.isfinite(cp.rotation), np.isfinite(cq.rotation)
-            f = np.where(has_p & ~has_q, -1.0, np.where(has_q & ~has_p, 1.0, f))
-            return f, df
+            with np.errstate(invalid="ignore"):  # a missing contact's NaN slope means bisection
+                return switch_gap(cp.rotation, cq.rotation, direction), direction * (cp.rate - cq.rate)
 
         phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
         if not converged.all():

@@ -41,6 +41,7 @@ from .kinematics import (
     flank_contact,
     fluctuation_of,
     solve,
+    switch_gap,
     tooth_envelope,
 )
 
@@ -388,11 +389,8 @@ class PerturbationSolver:
             for _ in range(50):
                 middle = 0.5 * (left + right)
                 cp, cq = self._exact_pair(direction, delta, sj, middle, pj, qj)
-                # q carries here: it touches and p does not, or q's contact is the first.
-                has_p, has_q = np.isfinite(cp.rotation), np.isfinite(cq.rotation)
                 with np.errstate(invalid="ignore"):
-                    first = direction * (cq.rotation - cp.rotation) <= 0
-                incoming = has_q & (~has_p | first)
+                    incoming = switch_gap(cp.rotation, cq.rotation, direction) >= 0  # q carries here
                 left, right = np.where(incoming, left, middle), np.where(incoming, middle, right)
             angle[jump] = right
         cp, cq = self._exact_pair(direction, delta, s, angle, p, q)
