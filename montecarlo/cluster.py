@@ -25,14 +25,19 @@ class ClusterError(InputError):
     """Dask is missing, the scheduler cannot be reached, or its workers run another version."""
 
 
-def require_dask() -> None:
-    """Raise a one-line :class:`ClusterError` when dask.distributed is not installed."""
+def available() -> bool:
+    """Whether dask.distributed is installed."""
     try:
         import distributed  # noqa: F401
     except ImportError:
-        raise ClusterError(
-            f"--scheduler needs Dask's distributed scheduler, which is not installed: {INSTALL_HINT}"
-        ) from None
+        return False
+    return True
+
+
+def require_dask() -> None:
+    """Raise a one-line :class:`ClusterError` when dask.distributed is not installed."""
+    if not available():
+        raise ClusterError(f"--scheduler needs Dask's distributed scheduler, which is not installed: {INSTALL_HINT}")
 
 
 def _worker_version() -> str:

@@ -173,13 +173,18 @@ def _tune_malloc() -> None:
         pass
 
 
-def _solve_chunk(study: Study, chunk: Chunk):
+def _solver_of(study: Study):
+    """This process's fast solver for the study, built once (in a worker, or here)."""
     key = (study.drive, study.profile_limit)
     if key not in _WORKER_SOLVER:
         _tune_malloc()
         _WORKER_SOLVER.clear()
         _WORKER_SOLVER[key] = fast_solver(study)
-    return run_chunk(study, _WORKER_SOLVER[key], chunk)
+    return _WORKER_SOLVER[key]
+
+
+def _solve_chunk(study: Study, chunk: Chunk):
+    return run_chunk(study, _solver_of(study), chunk)
 
 
 @contextmanager
@@ -199,7 +204,9 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
 
     def compute(chunks: list[Chunk], on_result) -> None:
         if workers > 1 and len(chunks) > 1:
-            if _has_dask():
+            from . import cluster
+
+            if cluster.available():
                 from .cluster import client, run_chunks
 
                 with client(None, workers, say=say) as c:
@@ -218,19 +225,10 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                     done, future = pending.popleft()
                     on_result(done, future.result())
             return
-        solver = fast_solver(study) if chunks else None
         for chunk in chunks:
-            on_result(chunk, run_chunk(study, solver, chunk))
+            on_result(chunk, _solve_chunk(study, chunk))
 
     yield compute
-
-
-def _has_dask() -> bool:
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def run_study(
@@ -383,7 +381,9 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
     write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus))
     pg, bg = focus["profile_grade"], focus["bore_grade"]
     say(f"{study.name}: searching the worst error pattern inside the IT{pg}/IT{bg} zones")
-    search = worst_case_search(study, pg, bg, starts=[(worst_profile, worst_bore, focus["worst_sample"])])
+    search = worst_case_search(
+        study, pg, bg, solver=_solver_of(study), starts=[(worst_profile, worst_bore, focus["worst_sample"])]
+    )
     for metric in ("fluctuation_percent", "lost_motion_arcmin"):
         if metric in search:
             search[metric]["monte_carlo_max"] = focus.get(f"{metric}_max")
