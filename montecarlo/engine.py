@@ -187,11 +187,9 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
             "cost": study.cost(int(pg), int(bg)),
             "exact_share": float(group["exact"].mean()),
         }
-        if study.sampling == "sobol":
-            extra = _replicate_interval(group, alpha)
-            low_t, high_t = extra.pop("_interval")
-            extra.update(yield_wilson_low=cell["yield_ci_low"], yield_wilson_high=cell["yield_ci_high"])
-            cell.update(extra, yield_ci_low=low_t, yield_ci_high=high_t)
+        if study.sampling == "sobol":  # the replicates' interval replaces Wilson's, which is kept
+            cell.update(yield_wilson_low=cell["yield_ci_low"], yield_wilson_high=cell["yield_ci_high"])
+            cell.update(_replicate_interval(group, alpha))
         for name in ("fluctuation_percent", "lost_motion_arcmin", "te_pp_arcsec"):
             values = group[name].to_numpy()
             if np.all(np.isnan(values)):
@@ -223,7 +221,8 @@ def _replicate_interval(group: pd.DataFrame, alpha: float) -> dict:
     return {
         "replicates": int(r),
         "yield_qmc_se": se,
-        "_interval": (max(0.0, mean - half), min(1.0, mean + half)),
+        "yield_ci_low": max(0.0, mean - half),
+        "yield_ci_high": min(1.0, mean + half),
     }
 
 

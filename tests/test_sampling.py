@@ -88,6 +88,7 @@ def test_sobol_replicate_interval_covers_a_known_probability_at_its_rate():
             for b in range(replicates)
         ])  # fmt: skip
         frame = pd.DataFrame({"sample": np.arange(passed.size), "passed": passed})
-        low, high = _replicate_interval(frame, 0.05)["_interval"]
+        interval = _replicate_interval(frame, 0.05)
+        low, high = interval["yield_ci_low"], interval["yield_ci_high"]
         covered += low <= p <= high
     assert 0.90 <= covered / trials <= 1.0  # 95 % nominal
