@@ -13,6 +13,7 @@ intervals, R² and residuals, so a report can show them beside the paper's eqs. 
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -457,6 +458,7 @@ def allowable_for_yield(
         top = min((max_profile_error(drive) - study.profile_modification) * 0.9, 3 * uniform)
         solver = PerturbationSolver(drive, study.profile_modification + top)
 
+    @functools.cache  # the grade checks and the exact check revisit widths the bisection saw
     def metrics(width: float) -> dict:
         pz, bz = (fixed_zone, width) if feature == "bore" else (width, fixed_zone)
         profile = study.profile_modification + pz * unit.profile

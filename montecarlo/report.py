@@ -111,14 +111,15 @@ def heatmap(summary: dict) -> Markup:
     fig = Figure(figsize=(1.4 + 0.9 * len(bores), 1.2 + 0.6 * len(profiles)))
     ax = fig.add_subplot()
     image = ax.imshow(grid * 100, cmap="RdYlGn", vmin=0, vmax=100, aspect="auto", origin="lower")
-    for i, p in enumerate(profiles):
-        for j, b in enumerate(bores):
-            cell = next(c for c in cells if (c["profile_grade"], c["bore_grade"]) == (p, b))
-            ax.text(j, i, f"{100 * cell['yield']:.0f}", ha="center", va="center", fontsize=8)
+    for (i, j), value in np.ndenumerate(grid):
+        if np.isfinite(value):
+            ax.text(j, i, f"{100 * value:.0f}", ha="center", va="center", fontsize=8)
     chosen = summary.get("recommended")
     if chosen:
+        from matplotlib.patches import Rectangle
+
         i, j = profiles.index(chosen["profile_grade"]), bores.index(chosen["bore_grade"])
-        ax.add_patch(_rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="black", linewidth=2.5))
+        ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="black", linewidth=2.5))
     ax.set_xticks(range(len(bores)), [_grade_label(b) for b in bores])
     ax.set_yticks(range(len(profiles)), [_grade_label(p) for p in profiles])
     ax.set_xlabel("bore grade")
@@ -126,12 +127,6 @@ def heatmap(summary: dict) -> Markup:
     ax.set_title("Yield [%] per grade combination (box: recommended)")
     fig.colorbar(image, ax=ax, label="yield [%]")
     return _svg(fig)
-
-
-def _rectangle(*args, **kwargs):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle(*args, **kwargs)
 
 
 def cost_yield(summary: dict) -> Markup:
