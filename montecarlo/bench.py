@@ -46,39 +46,79 @@ def bench_paper_cells(repeats: int = 3) -> dict[str, float]:
     return {"cells": cells, "wall_best_s": walls[0], "wall_median_s": walls[len(walls) // 2], "solve_s": solve_time}
 
 
-def bench_monte_carlo(samples: int = 2000, exact_samples: int = 20) -> dict[str, float]:
-    """Samples per second of the Monte Carlo engine on the seed's Table 1 drive.
+def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 20, run_samples: int = 10_000) -> dict[str, float]:
+    """Samples per second of the fast path on the seed's Table 1 drive, and of a run.
 
     z1 = 43, IT7 profile and IT7 bores, a different error on every tooth and every bore,
-    all metrics; one process. The exact solver runs on the first ``exact_samples`` of the
-    same samples for the speed-up.
+    all metrics. Measured: the fast solver on ``samples`` samples (best of three) across
+    this process's threads and in one thread; the exact solver on the first
+    ``exact_samples`` of them, for the speed-up and the agreement; and one engine chunk of
+    ``run_samples`` samples, which adds the sampling, the run-time exact check the issue
+    asks for (0.5 % of the samples) and the result table.
     """
-    import math
+    import numba
+    import numpy as np
 
     from .engine import Chunk, fast_solver, run_chunk
     from .kinematics import solve
-    from .sampling import BLOCK, Distribution, block_generator, draw_block
+    from .sampling import BLOCK, block_generator, draw_block
 
-    study = bench_study(samples)
+    study = bench_study(max(samples, run_samples))
     drive = study.drive
     start = time.perf_counter()
     solver = fast_solver(study)
     build = time.perf_counter() - start
-    blocks = math.ceil(samples / BLOCK)
-    start = time.perf_counter()
-    for block in range(blocks):
-        run_chunk(study, solver, Chunk(7, 7, block, 1, BLOCK))
-    fast = time.perf_counter() - start
     profile_zone, bore_zone = study.zones(7, 7)
-    uniform = Distribution()
-    errors = draw_block(block_generator(1, 7, 7, 0), BLOCK, 43, 8, profile_zone, bore_zone, uniform, uniform)
+    blocks = [
+        draw_block(
+            block_generator(1, 7, 7, b),
+            BLOCK,
+            43,
+            8,
+            profile_zone,
+            bore_zone,
+            study.profile_distribution,
+            study.bore_distribution,
+        )
+        for b in range(-(-samples // BLOCK))
+    ]
+    profile = np.concatenate([b.profile for b in blocks])[:samples]
+    clearance = np.concatenate([b.bore for b in blocks])[:samples]
     start = time.perf_counter()
-    solve(drive, errors.profile[:exact_samples], errors.bore[:exact_samples])
-    exact = time.perf_counter() - start
-    fast_rate = blocks * BLOCK / fast
-    exact_rate = exact_samples / exact
-    return {"samples": blocks * BLOCK, "table_build_s": build, "fast_samples_per_s": fast_rate,
-            "exact_samples_per_s": exact_rate, "speed_up": fast_rate / exact_rate}  # fmt: skip
+    solver.solve(profile[:2], clearance[:2])  # compiles the kernels, or loads them from numba's cache
+    warm_up = time.perf_counter() - start
+
+    def best_rate(parallel: bool, count: int) -> tuple[float, dict]:
+        solver.parallel = parallel
+        times, result = [], {}
+        for _ in range(3):
+            start = time.perf_counter()
+            result = solver.solve(profile[:count], clearance[:count])
+            times.append(time.perf_counter() - start)
+        return count / min(times), result
+
+    fast_rate, fast = best_rate(True, samples)
+    thread_rate, _ = best_rate(False, min(samples, 5000))
+    start = time.perf_counter()
+    exact = solve(drive, profile[:exact_samples], clearance[:exact_samples])
+    exact_rate = exact_samples / (time.perf_counter() - start)
+    agreement = {}
+    for name in ("fluctuation_percent", "lost_motion_arcmin", "dphi_rad"):
+        f, e = fast[name][:exact_samples], getattr(exact, name)
+        agreement[name] = float(np.max(np.abs(f - e) / np.abs(e)))
+    solver.parallel = True
+    start = time.perf_counter()
+    frame, check = run_chunk(study, solver, Chunk(7, 7, 0, -(-run_samples // BLOCK), run_samples))
+    run_rate = len(frame) / (time.perf_counter() - start)
+    return {
+        "samples": samples, "threads": numba.get_num_threads(), "table_build_s": build, "warm_up_s": warm_up,
+        "fast_samples_per_s": fast_rate, "thread_samples_per_s": thread_rate,
+        "fallback_share": float(np.mean(fast["exact"])),
+        "exact_samples": exact_samples, "exact_samples_per_s": exact_rate, "speed_up": fast_rate / exact_rate,
+        "worst_fluctuation_difference": agreement["fluctuation_percent"],
+        "worst_lost_motion_difference": agreement["lost_motion_arcmin"],
+        "run_samples": len(frame), "run_checked": check["samples"], "run_samples_per_s": run_rate,
+    }  # fmt: skip
 
 
 def bench_study(samples: int):

@@ -340,10 +340,17 @@ def _bench(args: argparse.Namespace) -> int:
     )
     mc = bench_monte_carlo()
     print(
-        f"Monte Carlo, Table 1 drive, IT7/IT7, per-tooth and per-bore errors, one process: "
-        f"{mc['fast_samples_per_s']:,.0f} samples/s over {mc['samples']:,} samples including the run-time "
-        f"check (target 20,000); exact solver {mc['exact_samples_per_s']:.1f} samples/s; speed-up "
-        f"{mc['speed_up']:,.0f}x; tables built in {mc['table_build_s']:.1f} s"
+        f"Monte Carlo, Table 1 drive, IT7/IT7, per-tooth and per-bore errors, all metrics: fast path "
+        f"{mc['fast_samples_per_s']:,.0f} samples/s on {mc['threads']} threads ({mc['thread_samples_per_s']:,.0f} "
+        f"in one) over {mc['samples']:,} samples (target 20,000), {mc['fallback_share']:.2%} handed to the exact "
+        f"solver; exact solver {mc['exact_samples_per_s']:.1f} samples/s, speed-up {mc['speed_up']:,.0f}x, "
+        f"largest difference on {mc['exact_samples']} samples: fluctuation {mc['worst_fluctuation_difference']:.1e}, "
+        f"lost motion {mc['worst_lost_motion_difference']:.1e} (relative); tables {mc['table_build_s']:.1f} s, "
+        f"kernels ready in {mc['warm_up_s']:.1f} s"
+    )
+    print(
+        f"one engine chunk of {mc['run_samples']:,} samples with the run-time exact check of "
+        f"{mc['run_checked']} samples: {mc['run_samples_per_s']:,.0f} samples/s"
     )
     if args.memory:
         from .bench import bench_memory

@@ -26,7 +26,7 @@ METRICS = ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_ra
 CHECK_LIMITS = {"fluctuation_percent": 0.005, "lost_motion_arcmin": 0.001}  # relative, issue 3
 CHECK_SHARE = 0.005  # at least this share of the samples, and at least CHECK_MINIMUM per run
 CHECK_MINIMUM = 20
-SOLVE_BATCH = 250  # samples through the fast solver at once (its memory grows with them)
+SOLVE_BATCH = 5000  # samples through the fast solver at once (its output is 56 bytes a sample)
 
 
 class CheckError(RuntimeError):
@@ -70,9 +70,9 @@ def checks_per_chunk(study: Study, chunk: Chunk) -> int:
 
 
 def fast_solver(study: Study) -> PerturbationSolver:
-    """The study's fast solver (tables for its drive and its largest profile error)."""
-    n = study.drive.ring_pins
-    return PerturbationSolver(study.drive, study.profile_limit, angles_per_pitch=max(32, math.ceil(1024 / n)))
+    """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
+    bore = max(study.zones(pg, bg)[1] for pg in study.profile_grades for bg in study.bore_grades)
+    return PerturbationSolver(study.drive, study.profile_limit, bore_limit=bore)
 
 
 def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[pd.DataFrame, dict]:
@@ -150,8 +150,7 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
 
 
 def _solve_in_batches(solver: PerturbationSolver, profile: np.ndarray, clearance: np.ndarray | None) -> dict:
-    """The fast solver over ``SOLVE_BATCH`` samples at a time: its work arrays grow with
-    samples × angles × pins (about 1.3 MB a sample for z1 = 43), so a chunk's memory stays
+    """The fast solver over ``SOLVE_BATCH`` samples at a time, so that a chunk's memory stays
     bounded whatever its size. Samples are solved independently: batching changes nothing."""
     parts = [
         solver.solve(profile[i : i + SOLVE_BATCH], None if clearance is None else clearance[i : i + SOLVE_BATCH])

@@ -12,16 +12,15 @@ at Chebyshev nodes:
 * ``x = sqrt(1 − δ/δ_tip)`` for a contact near a lobe tip that exists only while
   ``δ < δ_tip``: ``λ`` is analytic in ``x`` there, the rate like ``1/x``.
 
-A sample then costs a gather, a Horner evaluation and a minimum over the pins,
-vectorised over ``(samples, angles, pins)``. Where the carrier changes between grid
-points, the switch is the crossing of the two pins' cubic Hermite curves, and the two
-one-sided ratios come from Hermite interpolation of their rates.
+A sample then costs, per grid point, a Horner evaluation of the one to three contacts
+that can carry there (the compiled kernels of :mod:`montecarlo.fastpath`, which also
+say how the carriers are found, the switches solved and lost motion and backlash
+computed). Switches are solved with exact contacts, started from the tables.
 
 The fast path hands a sample to the exact solver (:func:`montecarlo.kinematics.solve`)
-when it cannot vouch for it: a poorly fitted contact carries, a switch involves a
-contact that appears or disappears at a lobe tip (the disc's angle may jump there), or a
-carrier is missing from a neighbouring grid point. Every run also re-solves a random
-subset exactly and records the largest difference (:mod:`montecarlo.engine`).
+when it cannot vouch for it (:data:`montecarlo.fastpath.STATUS` lists why). Every run
+also re-solves a random subset exactly and records the largest difference
+(:mod:`montecarlo.engine`).
 """
 
 from __future__ import annotations
@@ -30,20 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import fastpath
 from .geometry import Drive
-from .kinematics import (
-    ARCMIN_PER_RAD,
-    ARCSEC_PER_RAD,
-    _golden_max,
-    _output_range,
-    _valley,
-    contact_lobe,
-    flank_contact,
-    fluctuation_of,
-    solve,
-    switch_gap,
-    tooth_envelope,
-)
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, _valley, contact_lobe, flank_contact, solve
 
 _NODES = 14  # Chebyshev nodes of each fit
 _DEGREE = 8  # polynomial degree in x
@@ -75,8 +63,12 @@ class _Table:
     rotation: np.ndarray  # (A, K, D+1) λ [rad]
     rate: np.ndarray  # (A, K, D+1) x·dλ/dφ1 [-]
     curvature: np.ndarray  # (A, K, D+1) x³·d²λ/dφ1² [1/rad]
+    kept: np.ndarray  # bool: a contact that can carry (else padding)
     trusted: np.ndarray  # bool: fit error below _RELIABLE and not padding
     fit_error: np.ndarray  # (A, K) largest relative error of λ and rate between the nodes
+
+
+_NO_BORES = fastpath.BoreTables(np.zeros((1, 1, 6)), np.array([0.0, 1.0]), np.zeros((1, 1, fastpath.LEVELS + 1, 4)))
 
 
 class PerturbationSolver:
@@ -89,11 +81,14 @@ class PerturbationSolver:
         Largest profile error any lobe will have [mm] (zone plus designed modification).
     angles_per_pitch : int
         Grid points per ring-pin pitch over one input turn.
+    bore_limit : float
+        Largest bore clearance error the solver will see [mm], for the bores' bounds
+        (larger clearances still solve, with every bore checked everywhere).
     """
 
     exact_angles_per_pitch = 24  # grid of the exact solver for the samples it takes over
 
-    def __init__(self, drive: Drive, profile_limit: float, angles_per_pitch: int = 8):
+    def __init__(self, drive: Drive, profile_limit: float, angles_per_pitch: int = 16, bore_limit: float = 0.0):
         if not profile_limit > 0:
             raise ValueError("profile_limit must be positive")
         self.drive = drive
@@ -108,6 +103,11 @@ class PerturbationSolver:
         self.spacing = 2 * np.pi / count
         self.grid = (np.arange(count + 2) - 0.5) * self.spacing
         self.tables = {direction: self._build(direction) for direction in (+1, -1)}
+        self.packed = self._pack()
+        self.bore_limit = float(bore_limit)
+        self.parallel = True  # samples across this process's threads (off in worker processes)
+        self._bores: fastpath.BoreTables | None = None
+        self._bores_high = 0.0
 
     # ----------------------------------------------------------------- tables
 
@@ -160,6 +160,7 @@ class PerturbationSolver:
             rotation=base["rotation"][at],
             rate=base["rate"][at],
             curvature=base["curvature"][at],
+            kept=kept,
             trusted=kept & (base["error"][at] <= _RELIABLE),
             fit_error=np.where(kept, base["error"][at], 0.0),
         )
@@ -233,63 +234,156 @@ class PerturbationSolver:
             "error": np.where(tip_gap > 1e-12, error, np.inf),
         }  # fmt: skip
 
-    # ----------------------------------------------------------------- evaluation
+    # ----------------------------------------------------------------- compiled form
 
-    @staticmethod
-    def _x(table: _Table, lobe_error: np.ndarray, index: tuple) -> np.ndarray:
-        """``x`` of the contacts ``index`` for their lobe errors; NaN where absent."""
-        square = table.alpha[index] + table.beta[index] * lobe_error
+    def _pack(self) -> fastpath.Tables:
+        """Both directions' tables as one :class:`montecarlo.fastpath.Tables` (lead negated)."""
+        drive, limit = self.drive, self.profile_limit
+        tables = [self.tables[+1], self.tables[-1]]
+        count, n = self.grid.size, drive.ring_pins
+        width = max(t.pin.shape[1] for t in tables)
+
+        def stacked(name: str, sign: bool = False) -> np.ndarray:
+            parts = []
+            for d, t in enumerate(tables):
+                x = getattr(t, name)
+                pad = [(0, 0), (0, width - x.shape[1])] + [(0, 0)] * (x.ndim - 2)
+                x = np.pad(x, pad)
+                parts.append(-x if sign and d == 1 else x)
+            return np.ascontiguousarray(np.stack(parts))
+
+        kept = stacked("kept")
+        pin, lobe = stacked("pin"), stacked("lobe")
+        alpha, beta, low = stacked("alpha"), stacked("beta"), stacked("low")
+        span = np.where(kept, stacked("span"), 1.0)
+        rotation = stacked("rotation", sign=True)
+        slot_of = np.full((2, count, n), -1, np.int64)
+        d_index, a_index, k_index = np.nonzero(kept)
+        slot_of[d_index, a_index, pin[d_index, a_index, k_index]] = k_index
+
+        # μ at the profile-error levels, then bounds valid between levels (μ grows with δ).
+        levels = np.linspace(0.0, limit, fastpath.LEVELS + 1)
         with np.errstate(invalid="ignore"):
-            return np.sqrt(square)
+            x = np.sqrt(alpha[..., None] + beta[..., None] * levels)
+            mu = _horner(rotation[..., None, :], (x - low[..., None]) / span[..., None])
+        mu = np.where(np.isfinite(x) & kept[..., None], mu, np.inf)
+        low_bound = np.minimum.accumulate(mu[..., ::-1], axis=-1)[..., ::-1]
+        with np.errstate(invalid="ignore"):
+            high_bound = np.where(np.isinf(mu), np.inf, np.maximum.accumulate(mu, axis=-1))
+        high_bound = np.where(np.isinf(mu), np.inf, high_bound)
+        with np.errstate(invalid="ignore"):
+            low_bound = low_bound - (1e-15 + fastpath.MARGIN * np.abs(low_bound))
+            high_bound = high_bound + (1e-15 + fastpath.MARGIN * np.abs(high_bound))
+        low_bound = np.nan_to_num(low_bound, nan=np.inf)
 
-    def _values(self, table: _Table, index: tuple, x: np.ndarray):
-        """λ, rate and rate derivative of the contacts ``index`` at ``x``."""
-        weight = x
-        v = (x - table.low[index]) / table.span[index]
-        rotation = _horner(table.rotation[index], v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rate = _horner(table.rate[index], v) / weight
-            curvature = _horner(table.curvature[index], v) / weight**3
-        return rotation, rate, curvature
+        steps = fastpath.BLOCK_STEPS
+        blocks = -(-(count - 1) // steps)
+        per_block = [[{} for _ in range(blocks)] for _ in range(2)]
+        for d in range(2):
+            for b in range(blocks):
+                entities = per_block[d][b]
+                for i in range(steps + 1):
+                    a = b * steps + i
+                    if a >= count:
+                        break
+                    for k in np.flatnonzero(kept[d, a]):
+                        entities.setdefault((int(pin[d, a, k]), int(lobe[d, a, k])), {})[i] = int(k)
+        most = max(len(e) for side in per_block for e in side)
+        entity_count = np.zeros((2, blocks), np.int64)
+        entity_pin = np.zeros((2, blocks, most), np.int64)
+        entity_lobe = np.zeros((2, blocks, most), np.int64)
+        entity_slot = np.full((2, blocks, most, steps + 1), -1, np.int64)
+        lower = np.full((2, blocks, most, levels.size), np.inf)
+        upper = np.full((2, blocks, most, levels.size), np.inf)
+        for d in range(2):
+            for b in range(blocks):
+                points = min(steps + 1, count - b * steps)
+                entity_count[d, b] = len(per_block[d][b])
+                for e, ((p, ell), at) in enumerate(per_block[d][b].items()):
+                    entity_pin[d, b, e], entity_lobe[d, b, e] = p, ell
+                    rows = np.array(sorted(at))
+                    ks = np.array([at[i] for i in rows])
+                    entity_slot[d, b, e, rows] = ks
+                    a = b * steps + rows
+                    lower[d, b, e] = low_bound[d, a, ks].min(axis=0)
+                    if rows.size == points:
+                        upper[d, b, e] = high_bound[d, a, ks].max(axis=0)
 
-    def _envelope(self, delta: np.ndarray, direction: int):
-        """Carrier slot and λ on the grid ``(S, A)``, and the ``x`` of every contact."""
-        table = self.tables[direction]
-        s = delta.shape[0]
-        lobe_error = np.take(delta, table.lobe.ravel(), axis=1).reshape(s, *table.lobe.shape)
-        x = self._x(table, lobe_error, (slice(None), slice(None)))
-        rotation = _horner(table.rotation, (x - table.low) / table.span)
-        rotation[np.isnan(x)] = direction * np.inf
-        slot = rotation.argmin(axis=2) if direction > 0 else rotation.argmax(axis=2)
-        value = np.take_along_axis(rotation, slot[..., None], 2)[..., 0]
-        a = np.broadcast_to(np.arange(self.grid.size), slot.shape)
-        doubtful = ~np.isfinite(value).all(axis=1) | ~table.trusted[a, slot].all(axis=1)
-        return value, slot, x, doubtful
+        out = drive.output
+        bore_angles = out.bore_angles if out is not None else np.zeros(1)
+        bolt_radius = out.bolt_circle_diameter / 2 if out is not None else 1.0
+        # One row per contact: ALPHA .. TRUSTED, then the three polynomials.
+        assert rotation.shape[-1] == fastpath.TERMS
+        contacts = np.concatenate(
+            [np.stack([alpha, beta, low, 1.0 / span, pin, lobe, stacked("trusted")], axis=-1).astype(float),
+             rotation, stacked("rate", sign=True), stacked("curvature", sign=True)], axis=-1,
+        )  # fmt: skip
+        entities = np.concatenate([entity_pin[..., None], entity_lobe[..., None], entity_slot], axis=-1)
+        return fastpath.Tables(
+            contacts=np.ascontiguousarray(contacts),
+            slot_of=slot_of,
+            entities=np.ascontiguousarray(entities),
+            entity_count=entity_count,
+            bounds=np.ascontiguousarray(np.stack([lower, upper], axis=-1)),
+            grid=np.array([self.spacing, count, blocks, steps, limit], dtype=float),
+            geometry=np.array(
+                [
+                    drive.z1,
+                    n,
+                    drive.pin_circle_radius,
+                    drive.eccentricity,
+                    drive.eccentricity / bolt_radius,
+                    bolt_radius,
+                ],
+                dtype=float,
+            ),
+            bore_angles=np.ascontiguousarray(np.stack([np.cos(bore_angles), np.sin(bore_angles)])),
+        )
 
-    def _carrier_rate(self, direction: int, slot: np.ndarray, x: np.ndarray) -> np.ndarray:
-        table = self.tables[direction]
-        a = np.broadcast_to(np.arange(self.grid.size), slot.shape)
-        s = np.arange(slot.shape[0])[:, None]
-        return self._values(table, (a, slot), x[s, a, slot])[1]
+    def _bore_tables(self, clearance_high: float) -> fastpath.BoreTables:
+        """The bores' geometry on the grid, and bounds of each bore's range per block and
+        clearance level (from the designed clearance to ``clearance_high``) [MODEL.md §4]."""
+        drive, h = self.drive, self.spacing
+        out = drive.output
+        radius, eps, z1 = out.bolt_circle_diameter / 2, drive.eccentricity / (out.bolt_circle_diameter / 2), drive.z1
+        beta = out.bore_angles
 
-    def _slot_of(self, table: _Table, pin: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Slot of ring pin ``pin`` among the kept contacts at grid angle ``a`` (−1 if not kept)."""
-        match = (table.pin[a] == pin[:, None]) & table.trusted[a]
-        return np.where(match.any(axis=1), match.argmax(axis=1), -1)
+        def parts(phi: np.ndarray) -> tuple[np.ndarray, ...]:
+            w = phi[..., None] * (1 + 1 / z1) - beta  # (..., N_cs), disc at nominal
+            c, s = np.cos(w), np.sin(w)
+            square = 1 + 2 * eps * c + eps**2
+            q = np.sqrt(square)
+            m = np.arctan2(eps * s, 1 + eps * c)
+            m1 = (eps * c + eps**2) / square
+            m2 = -eps * s * (1 - eps**2) / square**2
+            g = radius * (2 * eps * c + eps**2) / (q + 1)
+            g1 = -radius * eps * s / q
+            g2 = radius * (-eps * c / q - eps**2 * s**2 / q**3)
+            return m, m1, m2, g, g1, g2
 
-    def _ends(self, direction: int, pin: np.ndarray, a: np.ndarray, x: np.ndarray, s: np.ndarray):
-        """λ, rate, rate derivative of ``pin`` at grid angles ``a`` and ``a + 1``; ok mask."""
-        table = self.tables[direction]
-        a1 = a + 1
-        out, ok = [], np.ones(pin.shape, bool)
-        for where in (a, a1):
-            slot = self._slot_of(table, pin, where)
-            ok &= slot >= 0
-            slot = np.maximum(slot, 0)
-            xs = x[s, where, slot]
-            ok &= np.isfinite(xs)
-            out.append(self._values(table, (where, slot), np.where(np.isfinite(xs), xs, 0.5)))
-        return out[0], out[1], ok
+        geometry = np.ascontiguousarray(np.stack(parts(self.grid), axis=-1))
+        low = drive.designed_bore_clearance
+        step = max(clearance_high - low, 1e-9) / fastpath.LEVELS
+        reach = drive.eccentricity + low + step * np.arange(fastpath.LEVELS + 1)  # (L,)
+        steps, blocks = fastpath.BLOCK_STEPS, int(self.packed.grid[2])
+        # Every block sampled at half steps, one step beyond either end: the disc's own
+        # rotation λ (far below a step) moves each bore's phase w by λ.
+        offsets = np.arange(-2, 2 * steps + 3) * 0.5 * h
+        phi = self.grid[np.arange(blocks) * steps][:, None] + offsets  # (B, P)
+        m, _, _, g, _, _ = parts(phi)  # (B, P, N_cs)
+        q = 1 + g / radius
+        share = (reach - g[..., None]) * (reach + g[..., None]) / (4 * radius**2 * q[..., None])  # (B, P, N_cs, L)
+        half = 2 * np.arcsin(np.sqrt(np.clip(share, 0.0, 1.0)))
+        bounds = []
+        for value in (m[..., None] + half, m[..., None] - half):
+            slope = np.abs(np.diff(value, axis=1)).max(axis=1)  # (B, N_cs, L)
+            margin = 0.5 * slope + 1e-12  # between half steps, by the largest change
+            bounds += [value.min(axis=1) - margin, value.max(axis=1) + margin]
+        return fastpath.BoreTables(
+            geometry=geometry,
+            clearance=np.array([low, step], dtype=float),
+            bounds=np.ascontiguousarray(np.stack(bounds, axis=-1)),
+        )
 
     def solve(
         self, profile_error: np.ndarray, bore_clearance: np.ndarray | None = None, *, fallback: bool = True
@@ -320,28 +414,31 @@ class PerturbationSolver:
         if np.any(delta < 0) or np.any(delta > self.profile_limit * (1 + 1e-12)):
             raise ValueError(f"profile errors must lie in [0, {self.profile_limit}] mm for this table")
         s = delta.shape[0]
-        lag = self._envelope(delta, +1)
-        fluctuation, te_max, lag_switch, doubtful = self._switches(lag, +1, delta)
-        doubtful |= lag[3]
-        result = {
-            "fluctuation_percent": 100 * fluctuation,
-            "te_pp_arcsec": (te_max - self._smooth_minimum(lag)) * ARCSEC_PER_RAD,
-        }
-        clearance = None
-        if drive.output is None or bore_clearance is None:
-            result.update(
-                phi0_rad=np.full(s, np.nan), dphi_rad=np.full(s, np.nan), lost_motion_arcmin=np.full(s, np.nan)
-            )
+        bores = drive.output is not None and bore_clearance is not None
+        clearance = np.asarray(bore_clearance, dtype=float) if bores else np.zeros((s, 1))
+        if bores and clearance.shape != (s, drive.output.output_pins):
+            raise ValueError(f"bore_clearance must have shape ({s}, {drive.output.output_pins})")
+        if bores:
+            high = float(clearance.max(initial=0.0))
+            if self._bores is None or high > self._bores_high:
+                self._bores_high = max(high, self.bore_limit + drive.designed_bore_clearance)
+                self._bores = self._bore_tables(self._bores_high)
+            bore_tables = self._bores
         else:
-            clearance = np.asarray(bore_clearance, dtype=float)
-            lead = self._envelope(delta, -1)
-            _, _, lead_switch, lead_doubtful = self._switches(lead, -1, delta)
-            doubtful |= lead[3] | lead_doubtful
-            result["lost_motion_arcmin"] = (
-                self._lost_motion(delta, clearance, lag, lag_switch, lead, lead_switch) * ARCMIN_PER_RAD
-            )
-            phi0, phib = self._backlash(delta, clearance, lag)
-            result["phi0_rad"], result["dphi_rad"] = phi0, phib - phi0
+            bore_tables = _NO_BORES
+        kernel = fastpath.solve_samples if self.parallel else fastpath.solve_samples_serial
+        out = kernel(self.packed, bore_tables, np.ascontiguousarray(delta), np.ascontiguousarray(clearance), bores)
+        deviation, te_max, te_min, play, phi0, phib, status = out.T
+        doubtful = status != fastpath.OK
+        result = {
+            "fluctuation_percent": 100 * deviation,
+            "te_pp_arcsec": (te_max - te_min) * ARCSEC_PER_RAD,
+            "phi0_rad": phi0 if bores else np.full(s, np.nan),
+            "dphi_rad": phib - phi0 if bores else np.full(s, np.nan),
+            "lost_motion_arcmin": play * ARCMIN_PER_RAD if bores else np.full(s, np.nan),
+        }
+        if not bores:
+            clearance = None
         if doubtful.any() and not fallback:
             for name in list(result):
                 result[name][doubtful] = np.nan
@@ -353,220 +450,3 @@ class PerturbationSolver:
                 result[name][rows] = getattr(exact, name)
         result["exact"] = doubtful
         return result
-
-    # ----------------------------------------------------------------- pieces
-
-    def _switches(self, envelope_data, direction: int, delta: np.ndarray):
-        """Fluctuation, extreme λ and switch points from carrier changes on the grid."""
-        value, slot, x, _ = envelope_data
-        table, z1, h = self.tables[direction], self.drive.z1, self.spacing
-        a_all = np.broadcast_to(np.arange(self.grid.size), slot.shape)
-        pin = table.pin[a_all, slot]
-        deviation = fluctuation_of(self._carrier_rate(direction, slot, x), z1).max(axis=1)
-        extreme = value.max(axis=1) if direction > 0 else value.min(axis=1)
-        doubtful = np.zeros(value.shape[0], bool)
-
-        s, a = np.nonzero(pin[:, :-1] != pin[:, 1:])
-        p, q = pin[s, a], pin[s, a + 1]
-        (lp0, rp0, _), (lp1, rp1, _), ok_p = self._ends(direction, p, a, x, s)
-        (lq0, rq0, _), (lq1, rq1, _), ok_q = self._ends(direction, q, a, x, s)
-        ok = ok_p & ok_q
-        u = np.where(ok, _hermite_root(lp0 - lq0, lp1 - lq1, h * (rp0 - rq0), h * (rp1 - rq1)), 0.5)
-        # The switch itself is solved exactly, inside its grid interval: Newton on λ_p − λ_q
-        # with exact contacts from the Hermite estimate; where a contact appears or vanishes
-        # in the interval (at a lobe tip, where the disc's angle may jump) by bisection.
-        lo, hi = self.grid[a], self.grid[a + 1]
-        angle = lo + u * h
-        for _ in range(4):
-            cp, cq = self._exact_pair(direction, delta, s, angle, p, q)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                step = (cp.rotation - cq.rotation) / (cp.rate - cq.rate)
-            angle = np.where(ok, np.clip(angle - np.where(np.isfinite(step), step, 0.0), lo, hi), angle)
-        jump = ~ok
-        if jump.any():
-            left, right = lo[jump].copy(), hi[jump].copy()
-            sj, pj, qj = s[jump], p[jump], q[jump]
-            for _ in range(50):
-                middle = 0.5 * (left + right)
-                cp, cq = self._exact_pair(direction, delta, sj, middle, pj, qj)
-                with np.errstate(invalid="ignore"):
-                    incoming = switch_gap(cp.rotation, cq.rotation, direction) >= 0  # q carries here
-                left, right = np.where(incoming, left, middle), np.where(incoming, middle, right)
-            angle[jump] = right
-        cp, cq = self._exact_pair(direction, delta, s, angle, p, q)
-        settled = np.isfinite(cp.rotation) & np.isfinite(cq.rotation)
-        settled &= ~ok | (np.abs(cp.rotation - cq.rotation) <= 1e-12 + 1e-7 * np.abs(cp.rotation))
-        if jump.any():  # one-sided values either side of the jump
-            before, _ = self._exact_pair(direction, delta, s[jump], angle[jump] - 2e-12, p[jump], q[jump])
-            cp_rate, cp_rotation = cp.rate.copy(), cp.rotation.copy()
-            cp_rate[jump], cp_rotation[jump] = before.rate, before.rotation
-            settled[jump] = np.isfinite(before.rotation) & np.isfinite(cq.rotation[jump])
-        else:
-            cp_rate, cp_rotation = cp.rate, cp.rotation
-        doubtful[s[~settled]] = True
-        keep = settled
-        s, angle, rp, rq = s[keep], angle[keep], cp_rate[keep], cq.rate[keep]
-        at_switch = (np.maximum if direction > 0 else np.minimum)(cp_rotation[keep], cq.rotation[keep])
-        np.maximum.at(deviation, s, np.maximum(fluctuation_of(rp, z1), fluctuation_of(rq, z1)))
-        if direction > 0:
-            np.maximum.at(extreme, s, at_switch)
-        else:
-            np.minimum.at(extreme, s, at_switch)
-        return deviation, extreme, (s, angle, at_switch), doubtful
-
-    def _exact_pair(self, direction, delta, s, angle, p, q):
-        """Exact contacts of pins ``p`` and ``q`` of samples ``s`` at ``angle``."""
-        out = []
-        for pin in (p, q):
-            lobe = contact_lobe(self.drive, angle, pin, direction)
-            out.append(flank_contact(self.drive, angle, pin, delta[s, lobe], direction))
-        return out
-
-    def _interpolated(self, direction: int, envelope_data, s: np.ndarray, angle: np.ndarray) -> np.ndarray:
-        """Envelope at any angle: Hermite curves of both end carriers of its grid interval."""
-        _, slot, x, _ = envelope_data
-        table = self.tables[direction]
-        position = angle / self.spacing + 0.5  # grid point i sits at (i − 1/2) h
-        a = np.clip(np.floor(position).astype(np.int64), 0, self.grid.size - 2)
-        u = position - a
-        values = []
-        for end in (a, a + 1):
-            pin = table.pin[end, slot[s, end]]
-            (l0, r0, _), (l1, r1, _), ok = self._ends(direction, pin, a, x, s)
-            values.append(np.where(ok, _hermite(l0, l1, self.spacing * r0, self.spacing * r1, u), direction * np.inf))
-        return np.minimum(*values) if direction > 0 else np.maximum(*values)
-
-    def _smooth_minimum(self, lag_data) -> np.ndarray:
-        """Smallest lag over the turn: the grid minimum refined along its carrier."""
-        value, slot, x, _ = lag_data
-        table, h = self.tables[+1], self.spacing
-        s = np.arange(value.shape[0])
-        a = value.argmin(axis=1)
-        pin = table.pin[a, slot[s, a]]
-        best = value[s, a].copy()
-        last = self.grid.size - 2
-        for start in (np.clip(a - 1, 0, last), np.clip(a, 0, last)):  # the minimum is on one side
-            (l0, r0, _), (l1, r1, _), ok = self._ends(+1, pin, start, x, s)
-            best = np.where(ok, np.minimum(best, _hermite_min(l0, l1, h * r0, h * r1)), best)
-        return best
-
-    def _play(self, phi, lag_value, lead_value, clearance):
-        nominal = -phi / self.drive.z1
-        return _output_range(self.drive, phi, nominal + lag_value, clearance, +1) - _output_range(
-            self.drive, phi, nominal + lead_value, clearance, -1
-        )
-
-    def _lost_motion(self, delta, clearance, lag_data, lag_switch, lead_data, lead_switch) -> np.ndarray:
-        """Output play, the maximum over one turn [rad].
-
-        The tables locate the peak (the grid and the switch points of both envelopes);
-        the peak itself is then found with exact contacts by golden section within one
-        grid step of it, as the exact solver does.
-        """
-        phi = np.broadcast_to(self.grid, lag_data[0].shape)
-        on_grid = self._play(phi, lag_data[0], lead_data[0], clearance)
-        best = on_grid.max(axis=1)
-        where = self.grid[on_grid.argmax(axis=1)]
-        for (s, angle, value), direction, other in ((lag_switch, -1, lead_data), (lead_switch, +1, lag_data)):
-            if s.size == 0:
-                continue
-            interpolated = self._interpolated(direction, other, s, angle)
-            lag_value, lead_value = (value, interpolated) if direction < 0 else (interpolated, value)
-            with np.errstate(invalid="ignore"):
-                play = self._play(angle[:, None], lag_value[:, None], lead_value[:, None], clearance[s])[:, 0]
-            play = np.where(np.isfinite(play), play, -np.inf)
-            order = np.lexsort((play, s))  # per sample, its largest switch play last
-            last = np.r_[s[order][1:] != s[order][:-1], True]
-            s_best, play_best, angle_best = s[order][last], play[order][last], angle[order][last]
-            better = play_best > best[s_best]
-            best[s_best[better]] = play_best[better]
-            where[s_best[better]] = angle_best[better]
-
-        drive = self.drive
-
-        def exact_play(angles: np.ndarray) -> np.ndarray:
-            lag = tooth_envelope(drive, angles, delta, +1).rotation
-            lead = tooth_envelope(drive, angles, delta, -1).rotation
-            return self._play(angles, lag, lead, clearance)
-
-        return _golden_max(exact_play, where - self.spacing, where + self.spacing, 1e-9)
-
-    def _backlash(self, delta, clearance, lag_data):
-        """φ0 and the input angle of the first bore contact, along the interpolated lag [rad]."""
-        drive, z1, e, h = self.drive, self.drive.z1, self.drive.eccentricity, self.spacing
-        out = drive.output
-        bores = out.bolt_circle_diameter / 2 * np.exp(1j * out.bore_angles)
-        s_all = np.arange(delta.shape[0])
-
-        def lag_at(angle):
-            return self._interpolated(+1, lag_data, s_all, angle)
-
-        def bisect(f, lo, hi):
-            for _ in range(55):
-                mid = 0.5 * (lo + hi)
-                positive = f(mid) > 0
-                lo, hi = np.where(positive, lo, mid), np.where(positive, mid, hi)
-            return 0.5 * (lo + hi)
-
-        # Phase A: the first grid interval where λ(φ1) − φ1/z1 turns negative.
-        below = lag_data[0] - self.grid / z1 < 0
-        below[:, 0] = False  # grid point 0 is at −h/2
-        first = np.argmax(below, axis=1)
-        lo = np.maximum(self.grid[first - 1], 0.0)
-        phi0 = bisect(lambda phi: -(lag_at(phi) - phi / z1), lo, self.grid[first])
-        phi0 = np.where(delta.max(axis=1) == 0, 0.0, phi0)
-
-        def gap(phi):
-            disc = lag_at(phi) - phi / z1
-            centre = e * np.exp(1j * phi)[:, None]
-            distance = np.abs(centre + (np.exp(1j * disc)[:, None] - 1.0) * bores)
-            return (distance - e - clearance).max(axis=1)
-
-        # Phase B: march grid intervals from φ0 until a bore closes.
-        position = phi0.copy()
-        closed = clearance.min(axis=1) == 0
-
-        def next_point(phi):
-            return (np.floor(phi / h + 0.5) + 0.5) * h
-
-        for _ in range(self.grid.size):
-            following = next_point(position)
-            crossed = (gap(following) >= 0) | closed
-            if crossed.all():
-                break
-            position = np.where(crossed, position, following)
-        phib = bisect(gap, position, next_point(position))
-        return phi0, np.where(closed, phi0, phib)
-
-
-def _hermite(y0, y1, m0, m1, u):
-    """Cubic Hermite interpolation on ``u ∈ [0, 1]`` with end slopes ``m`` (per unit of u)."""
-    u2 = u * u
-    u3 = u2 * u
-    return (2 * u3 - 3 * u2 + 1) * y0 + (u3 - 2 * u2 + u) * m0 + (3 * u2 - 2 * u3) * y1 + (u3 - u2) * m1
-
-
-def _hermite_root(y0, y1, m0, m1):
-    """Root in [0, 1] of the Hermite cubic with ``y0 <= 0 <= y1`` (or the reverse), by bisection."""
-    lo, hi = np.zeros_like(y0), np.ones_like(y0)
-    sign = np.where(y0 <= 0, 1.0, -1.0)
-    for _ in range(48):
-        mid = 0.5 * (lo + hi)
-        positive = sign * _hermite(y0, y1, m0, m1, mid) > 0
-        lo, hi = np.where(positive, lo, mid), np.where(positive, mid, hi)
-    return 0.5 * (lo + hi)
-
-
-def _hermite_min(y0, y1, m0, m1):
-    """Smallest value of the Hermite cubic on [0, 1]."""
-    a = 6 * y0 + 3 * m0 - 6 * y1 + 3 * m1  # derivative a u² + b u + c
-    b = -6 * y0 - 4 * m0 + 6 * y1 - 2 * m1
-    c = m0
-    best = np.minimum(y0, y1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        root = np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))
-        for u in ((-b + root) / (2 * a), (-b - root) / (2 * a), -c / b):
-            inside = np.isfinite(u) & (u > 0) & (u < 1)
-            value = _hermite(y0, y1, m0, m1, np.where(inside, u, 0.0))
-            best = np.where(inside, np.minimum(best, value), best)
-    return best

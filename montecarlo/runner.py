@@ -184,7 +184,18 @@ def _solver_of(study: Study):
 
 
 def _solve_chunk(study: Study, chunk: Chunk):
-    return run_chunk(study, _solver_of(study), chunk)
+    """A chunk in a worker process (pool or Dask): the workers are the parallelism, so the
+    fast solver runs in one thread there."""
+    solver = _solver_of(study)
+    solver.parallel = False
+    return run_chunk(study, solver, chunk)
+
+
+def _solve_here(study: Study, chunk: Chunk):
+    """A chunk in this process, across its threads."""
+    solver = _solver_of(study)
+    solver.parallel = True
+    return run_chunk(study, solver, chunk)
 
 
 @contextmanager
@@ -226,7 +237,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                     on_result(done, future.result())
             return
         for chunk in chunks:
-            on_result(chunk, _solve_chunk(study, chunk))
+            on_result(chunk, _solve_here(study, chunk))
 
     yield compute
 

@@ -130,3 +130,32 @@ def test_batched_fast_solve_equals_one_solve(small, small_solver):
     batched = _solve_in_batches(small_solver, errors.profile, clearance)
     for name in whole:
         np.testing.assert_array_equal(batched[name], whole[name], err_msg=name)
+
+
+def _table1_samples(count, seed=3):
+    drive = table1_drive(43)
+    rng = np.random.default_rng(seed)
+    return drive, rng.uniform(0, 0.02, (count, 43)), rng.uniform(0, 0.0105, (count, 8))
+
+
+def test_threads_do_not_change_the_fast_path():
+    drive, profile, clearance = _table1_samples(64)
+    solver = PerturbationSolver(drive, 0.02, bore_limit=0.0105)
+    together = solver.solve(profile, clearance)
+    solver.parallel = False
+    alone = solver.solve(profile, clearance)
+    for name in together:
+        np.testing.assert_array_equal(alone[name], together[name], err_msg=name)
+
+
+def test_bore_bounds_only_skip_bores_that_cannot_bind():
+    # Bounds tabulated for the samples' clearances prune the bores; tabulated for a
+    # smaller range they cannot be used, and every bore is evaluated everywhere.
+    drive, profile, clearance = _table1_samples(64, seed=4)
+    pruned = PerturbationSolver(drive, 0.02, bore_limit=0.0105).solve(profile, clearance)
+    everything = PerturbationSolver(drive, 0.02, bore_limit=0.001)
+    everything._bores_high = clearance.max() + 1.0  # tables for a range below the samples' clearances
+    everything._bores = everything._bore_tables(0.001)
+    full = everything.solve(profile, clearance)
+    for name in ("lost_motion_arcmin", "phi0_rad", "dphi_rad"):
+        np.testing.assert_allclose(pruned[name], full[name], rtol=1e-12, err_msg=name)

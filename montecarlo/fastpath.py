@@ -1,0 +1,957 @@
+"""Compiled kernels of the fast path: one sample at a time, the samples in parallel.
+
+:class:`montecarlo.perturbation.PerturbationSolver` tabulates every ring pin's contact
+on a fine grid of input angles; these kernels evaluate a sample against those tables.
+Both turning directions are written as a smallest-value envelope: the lead direction's
+tables hold ``μ = −λ``, so in either direction ``μ`` grows with the lobe's profile error.
+
+Per sample and direction:
+
+1. **Envelope.** The grid is cut into blocks of a few steps. For each block and each
+   contact in it, bounds of ``μ`` over the block's grid points are tabulated at
+   ``LEVELS + 1`` profile-error levels; as ``μ`` grows with the error, the levels either
+   side of a lobe's error bound its ``μ`` from below and above. Only the contacts whose
+   lower bound is under the block's smallest upper bound can carry, and only those are
+   evaluated (a polynomial in the lobe's error) at the block's grid points: one to three
+   of some twenty.
+2. **Switches.** Where the carrier changes between grid points, the switch is solved
+   with exact contacts (Newton on ``μ_p − μ_q`` from the crossing of the two pins' quintic
+   Hermite interpolants, safeguarded by bisection, which alone handles a contact that
+   appears or vanishes at a lobe tip). Every other contact that could carry at the
+   switch is checked there; if one does, the interval is split and solved again.
+3. **Figures.** Fluctuation from the carriers' rates at the grid points and both
+   one-sided rates at every switch; transmission error from the lag envelope; lost
+   motion as the largest output play over the turn (every grid point, with only the
+   bores that can bind there; every switch; golden section where a peak can hide
+   between grid points); ``φ0`` and ``Δφ`` by bisection along the interpolated lag.
+
+A sample the tables cannot vouch for (no carrier, a poorly fitted carrier, a switch
+that does not converge, too many nested carriers) is flagged with its reason; the
+caller solves it with the exact solver.
+
+Numba passes every array argument with its reference count, which costs more than the
+arithmetic of a small helper; so the tables are packed into a few arrays, and the hot
+helpers take the geometry as a tuple of floats (:func:`_geometry`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+LEVELS = 64  # profile-error (and clearance) levels of the block bounds
+BLOCK_STEPS = 16  # grid steps per block
+MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
+MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1e-4)
+_GOLDEN_TOL = 1e-7  # [rad] input angle of a lost-motion peak
+
+# A contact's row in the packed table: x = sqrt(ALPHA + BETA δ), the polynomials are in
+# v = (x − LOW)·SCALE, then ring pin, lobe, trusted flag and the three polynomials'
+# coefficients (highest power first).
+ALPHA, BETA, LOW, SCALE, PIN, LOBE, TRUSTED, ROTATION = range(8)
+TERMS = 9  # coefficients of each polynomial (its degree plus one)
+RATE, CURVATURE = ROTATION + TERMS, ROTATION + 2 * TERMS
+
+# Status of a sample (the kernel's last output column).
+OK, NO_CARRIER, UNTRUSTED, JUMP, HIDDEN, OVERFLOW = 0, 1, 2, 3, 4, 5
+STATUS = {NO_CARRIER: "no carrier", UNTRUSTED: "untrusted carrier", JUMP: "switch did not settle",
+          HIDDEN: "nested carriers", OVERFLOW: "too many switches"}  # fmt: skip
+
+
+class Tables(NamedTuple):
+    """A drive's tabulated contacts, both directions stacked (index 0 lag, 1 lead)."""
+
+    contacts: np.ndarray  # (2, A, K, 7 + 3·TERMS): ALPHA .. TRUSTED, then μ, x·rate, x³·curvature
+    slot_of: np.ndarray  # (2, A, N): slot of each ring pin, −1 where it cannot carry
+    entities: np.ndarray  # (2, B, E, 2 + steps + 1): pin, lobe, slot at each point of the block or −1
+    entity_count: np.ndarray  # (2, B)
+    bounds: np.ndarray  # (2, B, E, LEVELS + 1, 2): μ over the block above [0] for δ >= level, below [1] for δ <= level
+    grid: np.ndarray  # (spacing, count, blocks, steps, limit)
+    geometry: np.ndarray  # (z1, N, R, e, ε = e / bolt radius, bolt radius)
+    bore_angles: np.ndarray  # (2, N_cs): cos and sin of each bore's angle in the disc frame
+
+
+class BoreTables(NamedTuple):
+    """The output mechanism's geometry on the grid, for the lost motion."""
+
+    geometry: np.ndarray  # (A, N_cs, 6): m, dm/dw, d²m/dw², g, dg/dw, d²g/dw² at λ = 0
+    clearance: np.ndarray  # (low, step): clearance levels low + L·step [mm], L = 0 .. LEVELS
+    bounds: np.ndarray  # (B, N_cs, LEVELS + 1, 4): low and high of m + half, of m − half
+
+
+# --------------------------------------------------------------------------- tables
+
+
+@njit(cache=True)
+def _geometry(tables):
+    g = tables.geometry
+    return (g[0], g[1], g[2], g[3], g[4], g[5])
+
+
+@njit(cache=True)
+def _mu(contacts, d, a, k, delta):
+    """``μ`` and ``x`` of slot ``k`` at grid point ``a`` for lobe error ``delta`` (inf, −1 where absent)."""
+    row = contacts[d, a, k]
+    square = row[ALPHA] + row[BETA] * delta
+    if square < 0.0:
+        return np.inf, -1.0
+    x = math.sqrt(square)
+    v = (x - row[LOW]) * row[SCALE]
+    mu = row[ROTATION]
+    for i in range(1, TERMS):
+        mu = mu * v + row[ROTATION + i]
+    return mu, x
+
+
+@njit(cache=True)
+def _three(contacts, d, a, k, delta):
+    """``μ``, ``dμ/dφ1`` and ``d²μ/dφ1²`` of slot ``k`` at grid point ``a``; trusted flag."""
+    row = contacts[d, a, k]
+    square = row[ALPHA] + row[BETA] * delta
+    if square <= 0.0:
+        return np.inf, 0.0, 0.0, False
+    x = math.sqrt(square)
+    v = (x - row[LOW]) * row[SCALE]
+    mu = row[ROTATION]
+    rate = row[RATE]
+    curvature = row[CURVATURE]
+    for i in range(1, TERMS):
+        mu = mu * v + row[ROTATION + i]
+        rate = rate * v + row[RATE + i]
+        curvature = curvature * v + row[CURVATURE + i]
+    return mu, rate / x, curvature / (x * x * x), row[TRUSTED] > 0.0
+
+
+@njit(cache=True)
+def _pin_ends(contacts, slot_of, d, a, pin, delta):
+    """Value, rate, rate derivative of ring pin ``pin`` at grid points ``a`` and ``a + 1``; ok."""
+    k0 = slot_of[d, a, pin]
+    k1 = slot_of[d, a + 1, pin]
+    if k0 < 0 or k1 < 0:
+        return np.inf, 0.0, 0.0, np.inf, 0.0, 0.0, False
+    lobe = int(contacts[d, a, k0, LOBE])
+    if int(contacts[d, a + 1, k1, LOBE]) != lobe:
+        return np.inf, 0.0, 0.0, np.inf, 0.0, 0.0, False
+    y0, r0, c0, ok0 = _three(contacts, d, a, k0, delta[lobe])
+    y1, r1, c1, ok1 = _three(contacts, d, a + 1, k1, delta[lobe])
+    return y0, r0, c0, y1, r1, c1, ok0 and ok1
+
+
+@njit(cache=True)
+def _quintic(y0, m0, c0, y1, m1, c1, u):
+    """Quintic Hermite on [0, 1]: values, slopes and second derivatives (per unit of u)."""
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u3 * u
+    u5 = u4 * u
+    h00 = 1.0 - 10.0 * u3 + 15.0 * u4 - 6.0 * u5
+    h10 = u - 6.0 * u3 + 8.0 * u4 - 3.0 * u5
+    h20 = 0.5 * (u2 - 3.0 * u3 + 3.0 * u4 - u5)
+    h01 = 10.0 * u3 - 15.0 * u4 + 6.0 * u5
+    h11 = -4.0 * u3 + 7.0 * u4 - 3.0 * u5
+    h21 = 0.5 * (u3 - 2.0 * u4 + u5)
+    return y0 * h00 + m0 * h10 + c0 * h20 + y1 * h01 + m1 * h11 + c1 * h21
+
+
+@njit(cache=True)
+def _deviation(rate, z1):
+    """``|i/i0 − 1|`` from the true ``dλ/dφ1`` (inf where the disc stops or turns back)."""
+    if z1 * rate >= 1.0:
+        return np.inf
+    return abs(1.0 / (1.0 - z1 * rate) - 1.0)
+
+
+@njit(cache=True)
+def _envelope_at(contacts, slot_of, d, slot, delta, phi, h, count):
+    """``μ`` of the envelope at any input angle: the quintic interpolants of the two end
+    carriers of its grid interval, the smaller. NaN where neither can be interpolated."""
+    position = phi / h + 0.5  # grid point a sits at (a − 1/2) h
+    a = min(max(math.floor(position), 0), count - 2)
+    u = position - a
+    best = np.inf
+    first = int(contacts[d, a, slot[a], PIN])
+    second = int(contacts[d, a + 1, slot[a + 1], PIN])
+    for end in range(2):
+        pin = first if end == 0 else second
+        if end == 1 and second == first:
+            break
+        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, pin, delta)
+        if ok:
+            value = _quintic(y0, h * r0, h * h * c0, y1, h * r1, h * h * c1, u)
+            if value < best:
+                best = value
+    if best == np.inf:
+        return np.nan
+    return best
+
+
+@njit(cache=True)
+def _fill(contacts, slot_of, d, slot, delta, a, h, row):
+    """Hermite data of the two end carriers of grid interval ``a`` into ``row`` ``(2, 7)``:
+    values, slopes and second derivatives per unit of the interval, and an ok flag."""
+    first = int(contacts[d, a, slot[a], PIN])
+    second = int(contacts[d, a + 1, slot[a + 1], PIN])
+    row[1, 6] = 0.0
+    for end in range(2):
+        if end == 1 and second == first:
+            break
+        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, first if end == 0 else second, delta)
+        row[end, 0], row[end, 1], row[end, 2] = y0, h * r0, h * h * c0
+        row[end, 3], row[end, 4], row[end, 5] = y1, h * r1, h * h * c1
+        row[end, 6] = 1.0 if ok else 0.0
+
+
+@njit(cache=True)
+def _interpolate(row, u):
+    """The envelope inside an interval from :func:`_fill`'s data; NaN if it cannot be."""
+    best = np.inf
+    for end in range(2):
+        if row[end, 6] > 0.0:
+            best = min(best, _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u))
+    return np.nan if best == np.inf else best
+
+
+# --------------------------------------------------------------------------- exact contacts
+
+
+@njit(cache=True)
+def _curve(geometry, theta, delta):
+    """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` as (x, y) pairs (MODEL.md §2)."""
+    n, r, e = geometry[1], geometry[2], geometry[3]
+    ca, sa = r * math.cos(theta), r * math.sin(theta)
+    cb, sb = e * math.cos(n * theta), e * math.sin(n * theta)
+    dx, dy = -(sa - n * sb), ca - n * cb  # i (a − N b)
+    ddx, ddy = -(ca - n * n * cb), -(sa - n * n * sb)
+    speed = math.sqrt(dx * dx + dy * dy)
+    along = (dx * ddx + dy * ddy) / speed**3
+    ux, uy = ddx / speed - dx * along, ddy / speed - dy * along
+    # n = −i dC/|dC|, dn/dθ = −i (ddC/|dC| − dC (dC·ddC)/|dC|³)
+    return ca - cb - delta * dy / speed, sa - sb + delta * dx / speed, dx - delta * uy, dy + delta * ux
+
+
+@njit(cache=True)
+def exact_contact(geometry, d, phi, pin, delta, start=np.nan):
+    """Exact contact of ring pin ``pin`` at input angle ``phi`` on its lobe (the scalar form
+    of :func:`montecarlo.kinematics.flank_contact`): ``μ``, ``dμ/dφ1``, exists, and the
+    contact's curve parameter ``θ`` (a good ``start`` for a nearby input angle)."""
+    z1, n, r, e = geometry[0], geometry[1], geometry[2], geometry[3]
+    pin_angle = 2.0 * math.pi * pin / n
+    nominal = pin_angle + phi / z1
+    valley = round(nominal * z1 / (2.0 * math.pi))
+    offset = nominal - 2.0 * math.pi * valley / z1
+    root = 2.0 * math.pi * valley / z1
+    half = math.pi / z1
+    z = int(z1)
+    lobe = int((valley - 1) % z) if d == 0 else int(valley % z)
+    err = delta[lobe]
+    if d == 0:
+        lo, hi, theta = root - half, root, root - abs(offset)
+    else:
+        lo, hi, theta = root, root + half, root + abs(offset)
+    own = offset < 0.0 if d == 0 else offset > 0.0
+    if own and err == 0.0:  # the conjugate contact, exactly (a 0/0 quotient near roots)
+        return 0.0, 0.0, True, theta
+    cx, cy = e * math.cos(phi), e * math.sin(phi)
+    vx, vy = r * math.cos(pin_angle) - cx, r * math.sin(pin_angle) - cy
+    rho2 = vx * vx + vy * vy
+    # Plain Newton first: |Γ| is monotone along a flank, so a root inside it is the contact.
+    left, right = min(lo, hi), max(lo, hi)
+    guess = start if left <= start <= right else theta
+    for _ in range(8):
+        gx, gy, dgx, dgy = _curve(geometry, guess, err)
+        df = 2.0 * (gx * dgx + gy * dgy)
+        if df == 0.0:
+            break
+        step = (gx * gx + gy * gy - rho2) / df
+        guess -= step
+        if not left <= guess <= right:
+            break
+        if abs(step) <= 1e-10:  # the next step would be below 1e-18
+            return _contact_at(geometry, d, phi, guess, err, vx, vy, cx, cy, rho2)
+    # Safeguarded: does the flank reach the pin at all, then Newton with bisection.
+    gx, gy, _, _ = _curve(geometry, lo, err)
+    f_lo = gx * gx + gy * gy - rho2
+    gx, gy, _, _ = _curve(geometry, hi, err)
+    f_hi = gx * gx + gy * gy - rho2
+    if f_lo * f_hi > 0.0:
+        return np.inf, 0.0, False, theta
+    if f_lo == 0.0:
+        theta = lo
+    elif f_hi == 0.0:
+        theta = hi
+    else:
+        xl, xh = (lo, hi) if f_lo < 0.0 else (hi, lo)  # f(xl) < 0 < f(xh)
+        previous = abs(hi - lo)
+        theta = min(max(theta, left), right)
+        for _ in range(100):
+            gx, gy, dgx, dgy = _curve(geometry, theta, err)
+            f = gx * gx + gy * gy - rho2
+            df = 2.0 * (gx * dgx + gy * dgy)
+            if f < 0.0:
+                xl = theta
+            else:
+                xh = theta
+            new = theta - f / df if df != 0.0 else np.nan
+            if not (math.isfinite(new) and (new - xl) * (new - xh) <= 0.0 and abs(new - theta) <= 0.5 * previous):
+                new = 0.5 * (xl + xh)
+            previous = abs(new - theta)
+            theta = new
+            if previous <= 1e-13 or abs(xh - xl) <= 1e-13 or f == 0.0:
+                break
+    return _contact_at(geometry, d, phi, theta, err, vx, vy, cx, cy, rho2)
+
+
+@njit(cache=True)
+def _contact_at(geometry, d, phi, theta, err, vx, vy, cx, cy, rho2):
+    """``μ`` and its rate for the contact at curve parameter ``theta``."""
+    z1 = geometry[0]
+    gx, gy, dgx, dgy = _curve(geometry, theta, err)
+    px, py = vx * gx + vy * gy, vy * gx - vx * gy  # v · conj(Γ)
+    c, s = math.cos(phi / z1), math.sin(phi / z1)
+    rotation = math.atan2(px * s + py * c, px * c - py * s)  # angle(v · conj(Γ) · e^{iφ/z1})
+    dvx, dvy = cy, -cx  # dv/dφ1 = −i · centre
+    denominator = gx * dgx + gy * dgy
+    dtheta = (vx * dvx + vy * dvy) / denominator if denominator != 0.0 else 1.0 / z1
+    rate = (vx * dvy - vy * dvx) / rho2 - (gx * dgy - gy * dgx) / (gx * gx + gy * gy) * dtheta + 1.0 / z1
+    sign = 1.0 if d == 0 else -1.0
+    return sign * rotation, sign * rate, True, theta
+
+
+@njit(cache=True)
+def _gap(geometry, d, phi, p, q, delta, theta):
+    """Which of two pins carries: < 0 while ``p`` does, > 0 once ``q`` does (as
+    :func:`montecarlo.kinematics.switch_gap`), its slope and whether both contacts
+    exist; ``μ_p`` and both rates. ``theta`` holds the contacts' curve parameters."""
+    mp, rp, ep, theta[0] = exact_contact(geometry, d, phi, p, delta, theta[0])
+    mq, rq, eq, theta[1] = exact_contact(geometry, d, phi, q, delta, theta[1])
+    if ep and eq:
+        return mp - mq, rp - rq, True, mp, rp, rq
+    if ep:
+        return -1.0, 0.0, False, mp, rp, rq
+    if eq:
+        return 1.0, 0.0, False, mq, rp, rq
+    return np.nan, 0.0, False, 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
+    """Input angle where ``q`` takes over from ``p`` in ``[lo, hi]``: Newton on the exact
+    contacts from ``guess``, safeguarded by bisection (Numerical Recipes' rtsafe); ``μ``
+    there and both one-sided rates, ok. Bisection alone where a contact appears or
+    vanishes (a jump). ``bracketed``: the tables show ``p`` carrying at ``lo`` and ``q`` at
+    ``hi``, so the ends need no check."""
+    theta = np.full(2, np.nan)
+    xl, xh = lo, hi
+    phi = min(max(guess, lo), hi)
+    step = older = hi - lo
+    for _ in range(100):
+        f, df, smooth, mu, rp, rq = _gap(geometry, d, phi, p, q, delta, theta)
+        if math.isnan(f):
+            return np.nan, 0.0, 0.0, 0.0, False
+        if f < 0.0:
+            xl = phi
+        else:
+            xh = phi
+        newton = smooth and df != 0.0 and ((phi - xh) * df - f) * ((phi - xl) * df - f) < 0.0
+        if newton and abs(2.0 * f) <= abs(older * df):
+            older, step = step, f / df
+            # λ is exact to ~1e-16 rad and the pins' rates differ by ~1e-4: the switch
+            # angle is settled to ~1e-11 rad, far below anything the figures feel.
+            if abs(step) <= 1e-11:
+                return phi - step, mu - rp * step, rp, rq, True
+            phi -= step
+        else:
+            older, step = step, 0.5 * (xh - xl)
+            phi = xl + step
+        if xh - xl <= 1e-13:
+            break
+    if not bracketed and (xl == lo or xh == hi):  # the ends were never seen to bracket it
+        f_lo = _gap(geometry, d, lo, p, q, delta, theta)[0]
+        f_hi = _gap(geometry, d, hi, p, q, delta, theta)[0]
+        if not (f_lo <= 0.0 and f_hi >= 0.0):
+            return np.nan, 0.0, 0.0, 0.0, False
+    mp, rp, ep, _ = exact_contact(geometry, d, xl, p, delta)
+    mq, rq, eq, _ = exact_contact(geometry, d, xh, q, delta)
+    if not (ep and eq):
+        return np.nan, 0.0, 0.0, 0.0, False
+    return 0.5 * (xl + xh), max(mp, mq), rp, rq, True
+
+
+# --------------------------------------------------------------------------- envelope and switches
+
+
+@njit(cache=True)
+def _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower):
+    """Lower bound of every contact of block ``b`` for its lobe's error; the block's upper bound."""
+    upper = np.inf
+    inverse = LEVELS / limit
+    for e in range(entity_count[d, b]):
+        level = delta[entities[d, b, e, 1]] * inverse
+        lo = min(int(level), LEVELS)
+        hi = min(lo if level <= lo else lo + 1, LEVELS)
+        lower[e] = bounds[d, b, e, lo, 0]
+        upper = min(upper, bounds[d, b, e, hi, 1])
+    return upper
+
+
+@njit(cache=True)
+def _envelope(tables, d, delta, value, slot, xs, rates):
+    """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at every grid point; status."""
+    contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
+    count, blocks, steps, limit = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3]), tables.grid[4]
+    lower = np.empty(entities.shape[2])
+    candidates = np.empty(entities.shape[2], np.int64)
+    for b in range(blocks):
+        upper = _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
+        n = 0
+        for e in range(entity_count[d, b]):
+            if lower[e] <= upper:
+                candidates[n] = e
+                n += 1
+        start = b * steps
+        for i in range(0 if b == 0 else 1, steps + 1):
+            a = start + i
+            if a >= count:
+                break
+            best, best_slot, best_x, best_v = np.inf, -1, -1.0, 0.0
+            for c in range(n):
+                e = candidates[c]
+                k = entities[d, b, e, 2 + i]
+                if k < 0:
+                    continue
+                square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * delta[entities[d, b, e, 1]]
+                if square < 0.0:
+                    continue
+                x = math.sqrt(square)
+                v = (x - contacts[d, a, k, LOW]) * contacts[d, a, k, SCALE]
+                mu = contacts[d, a, k, ROTATION]
+                for j in range(1, TERMS):
+                    mu = mu * v + contacts[d, a, k, ROTATION + j]
+                if mu < best:
+                    best, best_slot, best_x, best_v = mu, k, x, v
+            value[a], slot[a], xs[a] = best, best_slot, best_x
+            if best_slot < 0:
+                return NO_CARRIER
+            if contacts[d, a, best_slot, TRUSTED] <= 0.0 or best_x <= 0.0:
+                return UNTRUSTED
+            rate = contacts[d, a, best_slot, RATE]
+            for j in range(1, TERMS):
+                rate = rate * best_v + contacts[d, a, best_slot, RATE + j]
+            rates[a] = rate / best_x
+    return OK
+
+
+@njit(cache=True)
+def _direction(tables, d, delta, value, slot, xs, switch_angle, switch_value):
+    """Envelope, fluctuation and switches of one direction.
+
+    Returns status, the largest ratio deviation, the number of switches and the largest
+    ``μ`` at a switch.
+    """
+    rates = np.empty(value.size)
+    status = _envelope(tables, d, delta, value, slot, xs, rates)
+    if status != OK:
+        return status, 0.0, 0, 0.0
+    contacts, slot_of, entities, entity_count, bounds = (
+        tables.contacts, tables.slot_of, tables.entities, tables.entity_count, tables.bounds
+    )  # fmt: skip
+    geometry = _geometry(tables)
+    h, limit = tables.grid[0], tables.grid[4]
+    count, blocks, steps = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
+    z1 = geometry[0]
+    sign = 1.0 if d == 0 else -1.0
+    deviation = 0.0
+    for a in range(count):
+        deviation = max(deviation, _deviation(sign * rates[a], z1))
+    switches = 0
+    peak = -np.inf
+    lower = np.empty(entities.shape[2])
+    stack_lo, stack_hi = np.empty(8), np.empty(8)
+    stack_p, stack_q = np.empty(8, np.int64), np.empty(8, np.int64)
+    for a in range(count - 1):
+        p = int(contacts[d, a, slot[a], PIN])
+        q = int(contacts[d, a + 1, slot[a + 1], PIN])
+        if p == q:
+            continue
+        lo_angle = (a - 0.5) * h
+        py0, pr0, pc0, py1, pr1, pc1, pok = _pin_ends(contacts, slot_of, d, a, p, delta)
+        qy0, qr0, qc0, qy1, qr1, qc1, qok = _pin_ends(contacts, slot_of, d, a, q, delta)
+        guess = 0.5
+        if pok and qok:  # the crossing of the quintic interpolants, as Newton's start
+            f0, f1 = py0 - qy0, py1 - qy1
+            g0, g1 = h * (pr0 - qr0), h * (pr1 - qr1)
+            k0, k1 = h * h * (pc0 - qc0), h * h * (pc1 - qc1)
+            lo, hi = 0.0, 1.0
+            for _ in range(30):
+                middle = 0.5 * (lo + hi)
+                if _quintic(f0, g0, k0, f1, g1, k1, middle) > 0.0:
+                    hi = middle
+                else:
+                    lo = middle
+            guess = 0.5 * (lo + hi)
+        # A third pin may carry inside the interval: then it is split at the switch
+        # found, and each part solved again (a small stack of intervals).
+        b = min(a // steps, blocks - 1)
+        _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
+        stack_lo[0], stack_hi[0], stack_p[0], stack_q[0] = lo_angle, lo_angle + h, p, q
+        pending, depth = 1, 0
+        start, bracketed = lo_angle + guess * h, pok and qok
+        while pending > 0:
+            pending -= 1
+            lo, hi, sp, sq = stack_lo[pending], stack_hi[pending], stack_p[pending], stack_q[pending]
+            if depth > 0:
+                start, bracketed = 0.5 * (lo + hi), False
+            depth += 1
+            phi, mu, rp, rq, ok = _exact_switch(geometry, d, delta, sp, sq, lo, hi, start, bracketed)
+            if not ok:
+                return JUMP, deviation, switches, peak
+            slack = 1e-12 + 0.05 * abs(mu)  # the block bounds hold at grid points only
+            lowest, hidden = mu - 1e-13 - 1e-9 * abs(mu), -1
+            u = (phi - lo_angle) / h
+            for e in range(entity_count[d, b]):
+                if lower[e] > mu + slack:
+                    continue
+                r = entities[d, b, e, 0]
+                if r in (sp, sq):
+                    continue
+                ry0, rr0, rc0, ry1, rr1, rc1, rok = _pin_ends(contacts, slot_of, d, a, r, delta)
+                if rok:  # its interpolant first: only a near miss needs the exact contact
+                    near = _quintic(ry0, h * rr0, h * h * rc0, ry1, h * rr1, h * h * rc1, u)
+                    if near > mu + 0.01 * abs(mu) + 1e-12:
+                        continue
+                mr, _, er, _ = exact_contact(geometry, d, phi, r, delta)
+                if er and mr < lowest:
+                    lowest, hidden = mr, r
+            if hidden >= 0:
+                if pending + 2 > stack_lo.shape[0] or depth > 8:
+                    return HIDDEN, deviation, switches, peak
+                stack_lo[pending], stack_hi[pending], stack_p[pending], stack_q[pending] = lo, phi, sp, hidden
+                stack_lo[pending + 1], stack_hi[pending + 1] = phi, hi
+                stack_p[pending + 1], stack_q[pending + 1] = hidden, sq
+                pending += 2
+                continue
+            deviation = max(deviation, _deviation(sign * rp, z1), _deviation(sign * rq, z1))
+            if switches >= switch_angle.shape[0]:
+                return OVERFLOW, deviation, switches, peak
+            switch_angle[switches] = phi
+            switch_value[switches] = mu
+            switches += 1
+            peak = max(peak, mu)
+    return OK, deviation, switches, peak
+
+
+@njit(cache=True)
+def _lag_minimum(tables, slot, delta, value):
+    """Smallest lag over the turn: the grid minimum refined along its carrier."""
+    contacts, slot_of = tables.contacts, tables.slot_of
+    h, count = tables.grid[0], int(tables.grid[1])
+    a = np.argmin(value)
+    best = value[a]
+    pin = int(contacts[0, a, slot[a], PIN])
+    ratio = 0.6180339887498949
+    for start in (a - 1, a):
+        if start < 0 or start > count - 2:
+            continue
+        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, 0, start, pin, delta)
+        if not ok:
+            continue
+        m0, m1, k0, k1 = h * r0, h * r1, h * h * c0, h * h * c1
+        lo, hi = 0.0, 1.0  # golden section on the quintic: the minimum is smooth
+        for _ in range(50):
+            c = hi - ratio * (hi - lo)
+            e = lo + ratio * (hi - lo)
+            if _quintic(y0, m0, k0, y1, m1, k1, c) < _quintic(y0, m0, k0, y1, m1, k1, e):
+                hi = e
+            else:
+                lo = c
+            if hi - lo < 1e-9:
+                break
+        best = min(best, _quintic(y0, m0, k0, y1, m1, k1, 0.5 * (lo + hi)))
+    return best
+
+
+# --------------------------------------------------------------------------- bores and lost motion
+
+
+@njit(cache=True)
+def _half(radius, g, reach):
+    """Half the angular range of one bore, ``2·asin(sqrt(share))`` (MODEL.md §4), from
+    ``g = |A_j| − r`` (bore centre to the flange's centre, minus the pin circle radius)."""
+    q = 1.0 + g / radius  # |A_j| / r
+    share = (reach - g) * (reach + g) / (4.0 * radius * radius * q)
+    if share <= 0.0:
+        return 0.0
+    if share >= 1.0:
+        return math.pi
+    x = math.sqrt(share)
+    if x < 0.1:  # asin's series, exact to 1e-13 here
+        x2 = x * x
+        return 2.0 * x * (1.0 + x2 * (1.0 / 6.0 + x2 * (3.0 / 40.0 + x2 * (5.0 / 112.0 + x2 * (35.0 / 1152.0)))))
+    return 2.0 * math.asin(x)
+
+
+@njit(cache=True)
+def _bore_anywhere(geometry, bore_angles, phi, lam, j, reach):
+    """Centre ``m`` and half-width of bore ``j``'s range of output angle (relative to the
+    disc), disc at ``λ`` from nominal, at any input angle, exactly."""
+    eps, radius = geometry[4], geometry[5]
+    w = phi * (1.0 + 1.0 / geometry[0]) - lam
+    cw, sw = math.cos(w), math.sin(w)
+    c = cw * bore_angles[0, j] + sw * bore_angles[1, j]  # cos(w − β_j)
+    s = sw * bore_angles[0, j] - cw * bore_angles[1, j]
+    q = math.sqrt(1.0 + 2.0 * eps * c + eps * eps)
+    gap = radius * (2.0 * eps * c + eps * eps) / (q + 1.0)
+    return math.atan2(eps * s, 1.0 + eps * c), _half(radius, gap, reach)
+
+
+@njit(cache=True)
+def _bore_candidates(bounds, n_bores, b, levels, pruned, plus, minus):
+    """Bores that can bind the largest and the smallest output angle in block ``b``."""
+    if not pruned:
+        for j in range(n_bores):
+            plus[j], minus[j] = j, j
+        return n_bores, n_bores
+    ceiling, floor = np.inf, -np.inf
+    for j in range(n_bores):
+        hi = levels[j, 1]
+        ceiling = min(ceiling, bounds[b, j, hi, 1])  # m + half grows with the clearance
+        floor = max(floor, bounds[b, j, hi, 2])  # m − half falls with it
+    n_plus = n_minus = 0
+    for j in range(n_bores):
+        lo = levels[j, 0]
+        if bounds[b, j, lo, 0] <= ceiling:
+            plus[n_plus] = j
+            n_plus += 1
+        if bounds[b, j, lo, 3] >= floor:
+            minus[n_minus] = j
+            n_minus += 1
+    return n_plus, n_minus
+
+
+@njit(cache=True)
+def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus):
+    """Output play at ``phi``: the largest minus the smallest output angle the bores allow,
+    with the disc at its lag and at its lead limit [rad]."""
+    top, bottom = np.inf, -np.inf
+    for i in range(n_plus):
+        m, half = _bore_anywhere(geometry, bore_angles, phi, lag, plus[i], reach[plus[i]])
+        top = min(top, m + half)
+    for i in range(n_minus):
+        m, half = _bore_anywhere(geometry, bore_angles, phi, lead, minus[i], reach[minus[i]])
+        bottom = max(bottom, m - half)
+    return (lag + top) - (lead + bottom)
+
+
+@njit(cache=True)
+def _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, phi, plus, minus):
+    """Largest play within one grid step of ``phi``, by golden section [rad]."""
+    contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
+    h, count, blocks, steps = tables.grid[0], int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
+    n_bores = bore_angles.shape[1]
+    b_lo = min(max(int((phi - h) / h + 0.5) // steps, 0), blocks - 1)
+    b_hi = min(max(int((phi + h) / h + 0.5) // steps, 0), blocks - 1)
+    n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b_lo, levels, pruned, plus, minus)
+    if b_hi != b_lo:  # the union of both blocks' candidates
+        extra_plus, extra_minus = np.empty(n_bores, np.int64), np.empty(n_bores, np.int64)
+        m_plus, m_minus = _bore_candidates(bore_bounds, n_bores, b_hi, levels, pruned, extra_plus, extra_minus)
+        for i in range(m_plus):
+            if extra_plus[i] not in plus[:n_plus]:
+                plus[n_plus] = extra_plus[i]
+                n_plus += 1
+        for i in range(m_minus):
+            if extra_minus[i] not in minus[:n_minus]:
+                minus[n_minus] = extra_minus[i]
+                n_minus += 1
+    # The bracket spans two grid intervals: both directions' carriers there, once.
+    base = min(max(math.floor((phi - h) / h + 0.5), 0), count - 4)
+    cache = np.empty((2, 3, 2, 7))
+    for d in range(2):
+        for i in range(3):
+            _fill(contacts, slot_of, d, slots[d], delta, base + i, h, cache[d, i])
+    ratio = 0.6180339887498949
+    lo, hi = phi - h, phi + h
+    c = hi - ratio * (hi - lo)
+    e = lo + ratio * (hi - lo)
+    fc = _play_cached(geometry, bore_angles, cache, base, h, c, reach, plus, n_plus, minus, n_minus)
+    fe = _play_cached(geometry, bore_angles, cache, base, h, e, reach, plus, n_plus, minus, n_minus)
+    best = max(fc, fe)
+    while hi - lo > _GOLDEN_TOL:
+        if math.isnan(fc) or math.isnan(fe):
+            return np.nan
+        if fc >= fe:
+            hi, e, fe = e, c, fc
+            c = hi - ratio * (hi - lo)
+            fc = _play_cached(geometry, bore_angles, cache, base, h, c, reach, plus, n_plus, minus, n_minus)
+            best = max(best, fc)
+        else:
+            lo, c, fc = c, e, fe
+            e = lo + ratio * (hi - lo)
+            fe = _play_cached(geometry, bore_angles, cache, base, h, e, reach, plus, n_plus, minus, n_minus)
+            best = max(best, fe)
+    return best
+
+
+@njit(cache=True)
+def _play_cached(geometry, bore_angles, cache, base, h, phi, reach, plus, n_plus, minus, n_minus):
+    position = phi / h + 0.5
+    i = min(max(math.floor(position) - base, 0), cache.shape[1] - 1)
+    u = position - (base + i)
+    lag = _interpolate(cache[0, i], u)
+    lead = -_interpolate(cache[1, i], u)
+    return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+
+
+@njit(cache=True)
+def _step_change(play, a):
+    """Largest change of the play over one grid step either side of ``a``."""
+    change = 0.0
+    if a > 0 and not math.isnan(play[a - 1]):
+        change = abs(play[a] - play[a - 1])
+    if a < play.size - 1 and not math.isnan(play[a + 1]):
+        change = max(change, abs(play[a + 1] - play[a]))
+    return change
+
+
+@njit(cache=True)
+def _lost_motion(tables, bore_tables, delta, clearance, slots, values, switch_angles, switch_values, switch_counts):
+    """Largest output play over the turn [rad]; NaN if an envelope cannot be interpolated.
+
+    The play at every switch (where the tooth play has a kink), then at the grid points of
+    the blocks that can hold more than the largest value so far (each bore's range to
+    second order in the disc's small rotation, and only the bores that can bind there);
+    then golden section around the grid maxima that can hold more.
+    """
+    contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
+    h, count, blocks, steps = tables.grid[0], int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
+    bore_geometry, bore_bounds = bore_tables.geometry, bore_tables.bounds
+    clearance_low, clearance_step = bore_tables.clearance[0], bore_tables.clearance[1]
+    radius = geometry[5]
+    n_bores = bore_angles.shape[1]
+    reach = geometry[3] + clearance
+    levels = np.empty((n_bores, 2), np.int64)
+    pruned = True
+    for j in range(n_bores):
+        level = (clearance[j] - clearance_low) / clearance_step
+        if level < -1e-9 or level > LEVELS + 1e-9:
+            pruned = False  # outside the tabulated clearances: every bore, every time
+        level = min(max(level, 0.0), float(LEVELS))
+        levels[j, 0] = int(level)
+        levels[j, 1] = min(math.ceil(level), LEVELS)
+    plus, minus = np.empty(2 * n_bores, np.int64), np.empty(2 * n_bores, np.int64)
+    best = -np.inf
+    # Switch points first: the kinks of the tooth play, exact.
+    for d in range(2):
+        for i in range(switch_counts[d]):
+            phi = switch_angles[d, i]
+            other = _envelope_at(contacts, slot_of, 1 - d, slots[1 - d], delta, phi, h, count)
+            lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
+            b = min(max(int(phi / h + 0.5) // steps, 0), blocks - 1)
+            n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
+            value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+            if math.isnan(value):
+                return np.nan
+            best = max(best, value)
+    # Then the grid, block by block from the block whose bound on the play is largest,
+    # until no block can hold more (branch and bound): the tooth play's largest grid
+    # value plus the bores' bounds on the output range.
+    bound = np.empty(blocks)
+    for b in range(blocks):
+        tooth = -np.inf
+        for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
+            tooth = max(tooth, values[0, a] + values[1, a])
+        top, bottom = np.inf, -np.inf
+        for j in range(n_bores):
+            hi = levels[j, 1] if pruned else LEVELS
+            top = min(top, bore_bounds[b, j, hi, 1])
+            bottom = max(bottom, bore_bounds[b, j, hi, 2])
+        bound[b] = tooth + top - bottom if pruned else np.inf
+    play = np.full(count, np.nan)
+    for b in np.argsort(-bound):
+        if bound[b] < best:
+            break
+        n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
+        # The block's points and one beyond either end (for the peaks' neighbours).
+        for a in range(max(b * steps - 1, 0), min((b + 1) * steps + 1, count - 1) + 1):
+            if not math.isnan(play[a]):
+                continue
+            if a < b * steps or a > (b + 1) * steps:  # a neighbour's point: its own candidates
+                other = min(max(a // steps, 0), blocks - 1)
+                n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, plus, minus)
+            else:
+                n_p, n_m = n_plus, n_minus
+            lag, lead = values[0, a], -values[1, a]
+            top, bottom = np.inf, -np.inf
+            for k in range(n_p):
+                g = bore_geometry[a, plus[k]]
+                m = g[0] - lag * g[1] + 0.5 * lag * lag * g[2]  # w = w0 − λ, to second order
+                gap = g[3] - lag * g[4] + 0.5 * lag * lag * g[5]
+                top = min(top, m + _half(radius, gap, reach[plus[k]]))
+            for k in range(n_m):
+                g = bore_geometry[a, minus[k]]
+                m = g[0] - lead * g[1] + 0.5 * lead * lead * g[2]
+                gap = g[3] - lead * g[4] + 0.5 * lead * lead * g[5]
+                bottom = max(bottom, m - _half(radius, gap, reach[minus[k]]))
+            play[a] = (lag + top) - (lead + bottom)
+            best = max(best, play[a])
+            if a < b * steps or a > (b + 1) * steps:
+                n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
+    # Golden section around the grid maxima whose neighbourhood might hold more than the
+    # largest value seen: a peak between grid points rises above its grid point by about
+    # the play's change over one step at most. The largest first, so that the others
+    # are measured against a refined value.
+    peaks = np.empty(count, np.int64)
+    found = 0
+    for a in range(count):
+        if math.isnan(play[a]):
+            continue
+        left = play[a - 1] if a > 0 else -np.inf
+        right = play[a + 1] if a < count - 1 else -np.inf
+        # An unevaluated neighbour lies in a block that cannot reach the largest value.
+        if not (left <= play[a] or math.isnan(left)) or not (right <= play[a] or math.isnan(right)):
+            continue
+        if play[a] + _step_change(play, a) >= best:
+            peaks[found] = a
+            found += 1
+    peaks = peaks[:found][np.argsort(-play[peaks[:found]])]
+    result = best
+    for a in peaks:
+        if play[a] + _step_change(play, a) < result:
+            continue
+        refined = _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, (a - 0.5) * h, plus, minus)
+        if math.isnan(refined):
+            return np.nan
+        result = max(result, refined)
+    return result
+
+
+@njit(cache=True)
+def _bore_gap(geometry, bore_angles, phi, lag, clearance):
+    """Largest bore gap with the output held at zero, disc driven (the seed's eq. 2) [mm]."""
+    z1, e, radius = geometry[0], geometry[3], geometry[5]
+    disc = lag - phi / z1
+    cx, cy = e * math.cos(phi), e * math.sin(phi)
+    cd, sd = math.cos(disc) - 1.0, math.sin(disc)
+    worst = -np.inf
+    for j in range(bore_angles.shape[1]):
+        bx, by = radius * bore_angles[0, j], radius * bore_angles[1, j]
+        gx = cx + cd * bx - sd * by
+        gy = cy + sd * bx + cd * by
+        worst = max(worst, math.sqrt(gx * gx + gy * gy) - e - clearance[j])
+    return worst
+
+
+@njit(cache=True)
+def _backlash(tables, delta, clearance, slot, value):
+    """``φ0`` and the input angle of the first bore contact [rad]; NaN where unsure."""
+    contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
+    h, count = tables.grid[0], int(tables.grid[1])
+    z1 = geometry[0]
+    phi0 = 0.0
+    if delta.max() > 0.0:
+        # Phase A: the first grid interval where λ(φ1) − φ1/z1 turns negative.
+        first = -1
+        for a in range(1, count):
+            if value[a] - (a - 0.5) * h / z1 < 0.0:
+                first = a
+                break
+        if first < 0:
+            return np.nan, np.nan
+        lo, hi = max((first - 1.5) * h, 0.0), (first - 0.5) * h
+        row = np.empty((2, 7))
+        _fill(contacts, slot_of, 0, slot, delta, first - 1, h, row)
+        for _ in range(60):
+            middle = 0.5 * (lo + hi)
+            f = _interpolate(row, middle / h + 0.5 - (first - 1)) - middle / z1
+            if math.isnan(f):
+                return np.nan, np.nan
+            if f < 0.0:
+                hi = middle
+            else:
+                lo = middle
+            if hi - lo < 1e-15:
+                break
+        phi0 = 0.5 * (lo + hi)
+    if clearance.min() == 0.0:  # a bore without clearance touches its pin at once
+        return phi0, phi0
+    # Phase B: march grid points from φ0 until a bore closes, then bisect.
+    position = phi0
+    following = (math.floor(position / h + 0.5) + 0.5) * h
+    while True:
+        a = round(following / h + 0.5)
+        if a >= count:
+            return phi0, np.nan
+        if _bore_gap(geometry, bore_angles, following, value[a], clearance) >= 0.0:
+            break
+        position = following
+        following = following + h
+    lo, hi = position, following
+    interval = a - 1  # following is grid point a; position lies in the interval before it
+    row = np.empty((2, 7))
+    _fill(contacts, slot_of, 0, slot, delta, interval, h, row)
+    for _ in range(60):
+        middle = 0.5 * (lo + hi)
+        lag = _interpolate(row, middle / h + 0.5 - interval)
+        if math.isnan(lag):
+            return phi0, np.nan
+        if _bore_gap(geometry, bore_angles, middle, lag, clearance) > 0.0:
+            hi = middle
+        else:
+            lo = middle
+        if hi - lo < 1e-15:
+            break
+    return phi0, 0.5 * (lo + hi)
+
+
+# --------------------------------------------------------------------------- the kernel
+
+
+def _solve_samples(tables, bore_tables, delta, clearance, with_bores):
+    """Figures of every sample, ``(S, 7)``: ratio deviation, λ max, λ min, lost motion [rad],
+    φ0, φ at the first bore contact, status (:data:`OK` or why the sample is doubtful)."""
+    samples = delta.shape[0]
+    out = np.full((samples, 7), np.nan)
+    count = int(tables.grid[1])
+    for s in prange(samples):
+        values = np.empty((2, count))
+        slots = np.empty((2, count), np.int64)
+        xs = np.empty((2, count))
+        angles = np.empty((2, MAX_SWITCHES))
+        switch_values = np.empty((2, MAX_SWITCHES))
+        counts = np.zeros(2, np.int64)
+        lobe_error = delta[s]
+        status, deviation, lag_switches, peak = _direction(
+            tables, 0, lobe_error, values[0], slots[0], xs[0], angles[0], switch_values[0]
+        )
+        counts[0] = lag_switches
+        if status != OK:
+            out[s, 6] = status
+            continue
+        out[s, 0] = deviation
+        out[s, 1] = max(values[0].max(), peak)
+        out[s, 2] = _lag_minimum(tables, slots[0], lobe_error, values[0])
+        if with_bores:
+            status, _, lead_switches, _ = _direction(
+                tables, 1, lobe_error, values[1], slots[1], xs[1], angles[1], switch_values[1]
+            )
+            counts[1] = lead_switches
+            if status != OK:
+                out[s, 6] = status
+                continue
+            out[s, 3] = _lost_motion(
+                tables, bore_tables, lobe_error, clearance[s], slots, values, angles, switch_values, counts
+            )
+            out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], values[0])
+            if math.isnan(out[s, 3]) or math.isnan(out[s, 5]):
+                out[s, 6] = JUMP
+                continue
+        out[s, 6] = OK
+    return out
+
+
+# The same kernel twice: across this process's threads, and in one thread (for worker
+# processes, which are the parallelism there).
+solve_samples = njit(cache=True, parallel=True)(_solve_samples)
+solve_samples_serial = njit(cache=True)(_solve_samples)
