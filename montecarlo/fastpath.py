@@ -171,6 +171,8 @@ def _envelope_at(contacts, slot_of, d, slot, delta, phi, h, count):
     position = phi / h + 0.5  # grid point a sits at (a − 1/2) h
     a = min(max(math.floor(position), 0), count - 2)
     u = position - a
+    if slot[a] < 0 or slot[a + 1] < 0:  # not computed there
+        return np.nan
     best = np.inf
     first = int(contacts[d, a, slot[a], PIN])
     second = int(contacts[d, a + 1, slot[a + 1], PIN])
@@ -192,6 +194,9 @@ def _envelope_at(contacts, slot_of, d, slot, delta, phi, h, count):
 def _fill(contacts, slot_of, d, slot, delta, a, h, row):
     """Hermite data of the two end carriers of grid interval ``a`` into ``row`` ``(2, 7)``:
     values, slopes and second derivatives per unit of the interval, and an ok flag."""
+    row[0, 6] = row[1, 6] = 0.0
+    if slot[a] < 0 or slot[a + 1] < 0:  # not computed there
+        return
     first = int(contacts[d, a, slot[a], PIN])
     second = int(contacts[d, a + 1, slot[a + 1], PIN])
     row[1, 6] = 0.0
@@ -398,80 +403,70 @@ def _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower):
 
 
 @njit(cache=True)
-def _envelope(tables, d, delta, value, slot, xs, rates):
-    """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at every grid point; status."""
+def _envelope_block(tables, d, b, delta, value, slot, xs, rates, lower, candidates):
+    """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b``; status."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
-    count, blocks, steps, limit = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3]), tables.grid[4]
-    lower = np.empty(entities.shape[2])
-    candidates = np.empty(entities.shape[2], np.int64)
-    for b in range(blocks):
-        upper = _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
-        n = 0
-        for e in range(entity_count[d, b]):
-            if lower[e] <= upper:
-                candidates[n] = e
-                n += 1
-        start = b * steps
-        for i in range(0 if b == 0 else 1, steps + 1):
-            a = start + i
-            if a >= count:
-                break
-            best, best_slot, best_x, best_v = np.inf, -1, -1.0, 0.0
-            for c in range(n):
-                e = candidates[c]
-                k = entities[d, b, e, 2 + i]
-                if k < 0:
-                    continue
-                square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * delta[entities[d, b, e, 1]]
-                if square < 0.0:
-                    continue
-                x = math.sqrt(square)
-                v = (x - contacts[d, a, k, LOW]) * contacts[d, a, k, SCALE]
-                mu = contacts[d, a, k, ROTATION]
-                for j in range(1, TERMS):
-                    mu = mu * v + contacts[d, a, k, ROTATION + j]
-                if mu < best:
-                    best, best_slot, best_x, best_v = mu, k, x, v
-            value[a], slot[a], xs[a] = best, best_slot, best_x
-            if best_slot < 0:
-                return NO_CARRIER
-            if contacts[d, a, best_slot, TRUSTED] <= 0.0 or best_x <= 0.0:
-                return UNTRUSTED
-            rate = contacts[d, a, best_slot, RATE]
+    count, steps, limit = int(tables.grid[1]), int(tables.grid[3]), tables.grid[4]
+    upper = _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
+    n = 0
+    for e in range(entity_count[d, b]):
+        if lower[e] <= upper:
+            candidates[n] = e
+            n += 1
+    start = b * steps
+    for i in range(steps + 1):
+        a = start + i
+        if a >= count:
+            break
+        best, best_slot, best_x, best_v = np.inf, -1, -1.0, 0.0
+        for c in range(n):
+            e = candidates[c]
+            k = entities[d, b, e, 2 + i]
+            if k < 0:
+                continue
+            square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * delta[entities[d, b, e, 1]]
+            if square < 0.0:
+                continue
+            x = math.sqrt(square)
+            v = (x - contacts[d, a, k, LOW]) * contacts[d, a, k, SCALE]
+            mu = contacts[d, a, k, ROTATION]
             for j in range(1, TERMS):
-                rate = rate * best_v + contacts[d, a, best_slot, RATE + j]
-            rates[a] = rate / best_x
+                mu = mu * v + contacts[d, a, k, ROTATION + j]
+            if mu < best:
+                best, best_slot, best_x, best_v = mu, k, x, v
+        value[a], slot[a], xs[a] = best, best_slot, best_x
+        if best_slot < 0:
+            return NO_CARRIER
+        if contacts[d, a, best_slot, TRUSTED] <= 0.0 or best_x <= 0.0:
+            return UNTRUSTED
+        rate = contacts[d, a, best_slot, RATE]
+        for j in range(1, TERMS):
+            rate = rate * best_v + contacts[d, a, best_slot, RATE + j]
+        rates[a] = rate / best_x
     return OK
 
 
 @njit(cache=True)
-def _direction(tables, d, delta, value, slot, xs, switch_angle, switch_value):
-    """Envelope, fluctuation and switches of one direction.
+def _switches(tables, d, delta, slot, first, last, switch_angle, switch_value, switches, lower):
+    """Solve the carrier switches in grid intervals ``first .. last − 1`` (both ends of each
+    computed), appending them after the ``switches`` already found.
 
-    Returns status, the largest ratio deviation, the number of switches and the largest
-    ``μ`` at a switch.
+    Returns status, the largest ratio deviation of the one-sided rates, the number of
+    switches and the largest ``μ`` at one of the new switches.
     """
-    rates = np.empty(value.size)
-    status = _envelope(tables, d, delta, value, slot, xs, rates)
-    if status != OK:
-        return status, 0.0, 0, 0.0
     contacts, slot_of, entities, entity_count, bounds = (
         tables.contacts, tables.slot_of, tables.entities, tables.entity_count, tables.bounds
     )  # fmt: skip
     geometry = _geometry(tables)
     h, limit = tables.grid[0], tables.grid[4]
-    count, blocks, steps = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
+    blocks, steps = int(tables.grid[2]), int(tables.grid[3])
     z1 = geometry[0]
     sign = 1.0 if d == 0 else -1.0
     deviation = 0.0
-    for a in range(count):
-        deviation = max(deviation, _deviation(sign * rates[a], z1))
-    switches = 0
     peak = -np.inf
-    lower = np.empty(entities.shape[2])
     stack_lo, stack_hi = np.empty(8), np.empty(8)
     stack_p, stack_q = np.empty(8, np.int64), np.empty(8, np.int64)
-    for a in range(count - 1):
+    for a in range(first, last):
         p = int(contacts[d, a, slot[a], PIN])
         q = int(contacts[d, a + 1, slot[a + 1], PIN])
         if p == q:
@@ -541,6 +536,31 @@ def _direction(tables, d, delta, value, slot, xs, switch_angle, switch_value):
             switches += 1
             peak = max(peak, mu)
     return OK, deviation, switches, peak
+
+
+@njit(cache=True)
+def _lag(tables, delta, value, slot, xs, switch_angle, switch_value):
+    """The lag (driving) direction over the whole turn: envelope, switches, fluctuation.
+
+    Returns status, the largest ratio deviation, the number of switches and the largest
+    ``μ`` at a switch.
+    """
+    count, blocks = int(tables.grid[1]), int(tables.grid[2])
+    z1 = tables.geometry[0]
+    rates = np.empty(count)
+    lower = np.empty(tables.entities.shape[2])
+    candidates = np.empty(tables.entities.shape[2], np.int64)
+    for b in range(blocks):
+        status = _envelope_block(tables, 0, b, delta, value, slot, xs, rates, lower, candidates)
+        if status != OK:
+            return status, 0.0, 0, 0.0
+    deviation = 0.0
+    for a in range(count):
+        deviation = max(deviation, _deviation(rates[a], z1))
+    status, at_switches, switches, peak = _switches(
+        tables, 0, delta, slot, 0, count - 1, switch_angle, switch_value, 0, lower
+    )
+    return status, max(deviation, at_switches), switches, peak
 
 
 @njit(cache=True)
@@ -716,16 +736,40 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _lost_motion(tables, bore_tables, delta, clearance, slots, values, switch_angles, switch_values, switch_counts):
-    """Largest output play over the turn [rad]; NaN if an envelope cannot be interpolated.
+def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus):
+    """Output play at grid point ``a`` from both envelopes there [rad]."""
+    lag, lead = values[0, a], -values[1, a]
+    top, bottom = np.inf, -np.inf
+    for k in range(n_plus):
+        g = bore_geometry[a, plus[k]]
+        m = g[0] - lag * g[1] + 0.5 * lag * lag * g[2]  # w = w0 − λ, to second order
+        gap = g[3] - lag * g[4] + 0.5 * lag * lag * g[5]
+        top = min(top, m + _half(radius, gap, reach[plus[k]]))
+    for k in range(n_minus):
+        g = bore_geometry[a, minus[k]]
+        m = g[0] - lead * g[1] + 0.5 * lead * lead * g[2]
+        gap = g[3] - lead * g[4] + 0.5 * lead * lead * g[5]
+        bottom = max(bottom, m - _half(radius, gap, reach[minus[k]]))
+    return (lag + top) - (lead + bottom)
 
-    The play at every switch (where the tooth play has a kink), then at the grid points of
-    the blocks that can hold more than the largest value so far (each bore's range to
-    second order in the disc's small rotation, and only the bores that can bind there);
-    then golden section around the grid maxima that can hold more.
+
+@njit(cache=True)
+def _lost_motion(tables, bore_tables, delta, clearance, slots, values, xs, switch_angles, switch_values, lag_switches):
+    """Largest output play over the turn [rad], and a status.
+
+    The lead envelope is computed only where it is needed. Each block of the grid gets a
+    bound on the play: the lag envelope's largest value there (grid points and switches),
+    the lead contacts' tabulated bound and the bores' bounds on the output range. From the
+    block with the largest bound down, while a block can still hold more than the largest
+    play found: the lead envelope there (and in its neighbours), its switches, the play at
+    its grid points (each bore's range to second order in the disc's small rotation, and
+    only the bores that can bind there) and at every switch (where the tooth play has a
+    kink). Then golden section around the grid maxima that can hold more.
     """
     contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
-    h, count, blocks, steps = tables.grid[0], int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
+    entities, entity_count, bounds = tables.entities, tables.entity_count, tables.bounds
+    h, limit = tables.grid[0], tables.grid[4]
+    count, blocks, steps = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
     bore_geometry, bore_bounds = bore_tables.geometry, bore_tables.bounds
     clearance_low, clearance_step = bore_tables.clearance[0], bore_tables.clearance[1]
     radius = geometry[5]
@@ -741,63 +785,73 @@ def _lost_motion(tables, bore_tables, delta, clearance, slots, values, switch_an
         levels[j, 0] = int(level)
         levels[j, 1] = min(math.ceil(level), LEVELS)
     plus, minus = np.empty(2 * n_bores, np.int64), np.empty(2 * n_bores, np.int64)
-    best = -np.inf
-    # Switch points first: the kinks of the tooth play, exact.
-    for d in range(2):
-        for i in range(switch_counts[d]):
-            phi = switch_angles[d, i]
-            other = _envelope_at(contacts, slot_of, 1 - d, slots[1 - d], delta, phi, h, count)
-            lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
-            b = min(max(int(phi / h + 0.5) // steps, 0), blocks - 1)
-            n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
-            value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
-            if math.isnan(value):
-                return np.nan
-            best = max(best, value)
-    # Then the grid, block by block from the block whose bound on the play is largest,
-    # until no block can hold more (branch and bound): the tooth play's largest grid
-    # value plus the bores' bounds on the output range.
+    lower = np.empty(entities.shape[2])
+    candidates = np.empty(entities.shape[2], np.int64)
+
+    # Bounds per block.
+    lag_peak = np.full(blocks, -np.inf)
+    for i in range(lag_switches):
+        b = min(max(math.floor(switch_angles[0, i] / h + 0.5), 0) // steps, blocks - 1)
+        lag_peak[b] = max(lag_peak[b], switch_values[0, i])
     bound = np.empty(blocks)
     for b in range(blocks):
-        tooth = -np.inf
+        lag = lag_peak[b]
         for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
-            tooth = max(tooth, values[0, a] + values[1, a])
+            lag = max(lag, values[0, a])
+        lead = _block_bounds(entities, entity_count, bounds, 1, b, delta, limit, lower)
         top, bottom = np.inf, -np.inf
         for j in range(n_bores):
-            hi = levels[j, 1] if pruned else LEVELS
-            top = min(top, bore_bounds[b, j, hi, 1])
-            bottom = max(bottom, bore_bounds[b, j, hi, 2])
-        bound[b] = tooth + top - bottom if pruned else np.inf
+            top = min(top, bore_bounds[b, j, levels[j, 1], 1])  # m + half grows with the clearance
+            bottom = max(bottom, bore_bounds[b, j, levels[j, 1], 2])  # m − half falls with it
+        bound[b] = lag + lead + 1e-3 * abs(lead) + top - bottom if pruned else np.inf
+
+    done = np.zeros(blocks, np.bool_)
+    rates = np.empty(count)
+    slots[1, :] = -1
+    lead_angles, lead_values = switch_angles[1], switch_values[1]
+    lead_switches = 0
     play = np.full(count, np.nan)
+    best = -np.inf
     for b in np.argsort(-bound):
         if bound[b] < best:
             break
+        for nb in range(max(b - 1, 0), min(b + 2, blocks)):  # the lead envelope here and next door
+            if not done[nb]:
+                status = _envelope_block(tables, 1, nb, delta, values[1], slots[1], xs[1], rates, lower, candidates)
+                if status != OK:
+                    return status, np.nan
+                done[nb] = True
+        first = lead_switches
+        status, _, lead_switches, _ = _switches(
+            tables, 1, delta, slots[1], b * steps, min((b + 1) * steps, count - 1), lead_angles, lead_values,
+            lead_switches, lower,
+        )  # fmt: skip
+        if status != OK:
+            return status, np.nan
         n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
-        # The block's points and one beyond either end (for the peaks' neighbours).
-        for a in range(max(b * steps - 1, 0), min((b + 1) * steps + 1, count - 1) + 1):
-            if not math.isnan(play[a]):
-                continue
-            if a < b * steps or a > (b + 1) * steps:  # a neighbour's point: its own candidates
-                other = min(max(a // steps, 0), blocks - 1)
+        for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
+            if math.isnan(play[a]):
+                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus)
+                best = max(best, play[a])
+        for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
+            if 0 <= a < count and math.isnan(play[a]):
+                other = min(a // steps, blocks - 1)
                 n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, plus, minus)
-            else:
-                n_p, n_m = n_plus, n_minus
-            lag, lead = values[0, a], -values[1, a]
-            top, bottom = np.inf, -np.inf
-            for k in range(n_p):
-                g = bore_geometry[a, plus[k]]
-                m = g[0] - lag * g[1] + 0.5 * lag * lag * g[2]  # w = w0 − λ, to second order
-                gap = g[3] - lag * g[4] + 0.5 * lag * lag * g[5]
-                top = min(top, m + _half(radius, gap, reach[plus[k]]))
-            for k in range(n_m):
-                g = bore_geometry[a, minus[k]]
-                m = g[0] - lead * g[1] + 0.5 * lead * lead * g[2]
-                gap = g[3] - lead * g[4] + 0.5 * lead * lead * g[5]
-                bottom = max(bottom, m - _half(radius, gap, reach[minus[k]]))
-            play[a] = (lag + top) - (lead + bottom)
-            best = max(best, play[a])
-            if a < b * steps or a > (b + 1) * steps:
+                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_p, minus, n_m)
+                best = max(best, play[a])
                 n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
+        # The switches in this block: kinks of the tooth play, exact.
+        for d in range(2):
+            for i in range(first if d == 1 else 0, lead_switches if d == 1 else lag_switches):
+                phi = switch_angles[d, i]
+                if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) != b:
+                    continue
+                other = _envelope_at(contacts, slot_of, 1 - d, slots[1 - d], delta, phi, h, count)
+                lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
+                value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+                if math.isnan(value):
+                    return JUMP, np.nan
+                best = max(best, value)
     # Golden section around the grid maxima whose neighbourhood might hold more than the
     # largest value seen: a peak between grid points rises above its grid point by about
     # the play's change over one step at most. The largest first, so that the others
@@ -822,9 +876,9 @@ def _lost_motion(tables, bore_tables, delta, clearance, slots, values, switch_an
             continue
         refined = _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, (a - 0.5) * h, plus, minus)
         if math.isnan(refined):
-            return np.nan
+            return JUMP, np.nan
         result = max(result, refined)
-    return result
+    return OK, result
 
 
 @njit(cache=True)
@@ -920,12 +974,9 @@ def _solve_samples(tables, bore_tables, delta, clearance, with_bores):
         xs = np.empty((2, count))
         angles = np.empty((2, MAX_SWITCHES))
         switch_values = np.empty((2, MAX_SWITCHES))
-        counts = np.zeros(2, np.int64)
         lobe_error = delta[s]
-        status, deviation, lag_switches, peak = _direction(
-            tables, 0, lobe_error, values[0], slots[0], xs[0], angles[0], switch_values[0]
-        )
-        counts[0] = lag_switches
+        status, deviation, lag_switches, peak = _lag(tables, lobe_error, values[0], slots[0], xs[0], angles[0],
+                                                     switch_values[0])  # fmt: skip
         if status != OK:
             out[s, 6] = status
             continue
@@ -933,16 +984,12 @@ def _solve_samples(tables, bore_tables, delta, clearance, with_bores):
         out[s, 1] = max(values[0].max(), peak)
         out[s, 2] = _lag_minimum(tables, slots[0], lobe_error, values[0])
         if with_bores:
-            status, _, lead_switches, _ = _direction(
-                tables, 1, lobe_error, values[1], slots[1], xs[1], angles[1], switch_values[1]
+            status, out[s, 3] = _lost_motion(
+                tables, bore_tables, lobe_error, clearance[s], slots, values, xs, angles, switch_values, lag_switches
             )
-            counts[1] = lead_switches
             if status != OK:
                 out[s, 6] = status
                 continue
-            out[s, 3] = _lost_motion(
-                tables, bore_tables, lobe_error, clearance[s], slots, values, angles, switch_values, counts
-            )
             out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], values[0])
             if math.isnan(out[s, 3]) or math.isnan(out[s, 5]):
                 out[s, 6] = JUMP
