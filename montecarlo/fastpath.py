@@ -329,60 +329,65 @@ def _contact_at(geometry, d, phi, theta, err, vx, vy, cx, cy, rho2):
 def _gap(geometry, d, phi, p, q, delta, theta):
     """Which of two pins carries: < 0 while ``p`` does, > 0 once ``q`` does (as
     :func:`montecarlo.kinematics.switch_gap`), its slope and whether both contacts
-    exist; ``μ_p`` and both rates. ``theta`` holds the contacts' curve parameters."""
+    exist; then both ``μ`` and both rates. ``theta`` holds the contacts' curve
+    parameters, updated (warm starts)."""
     mp, rp, ep, theta[0] = exact_contact(geometry, d, phi, p, delta, theta[0])
     mq, rq, eq, theta[1] = exact_contact(geometry, d, phi, q, delta, theta[1])
     if ep and eq:
-        return mp - mq, rp - rq, True, mp, rp, rq
+        return mp - mq, rp - rq, True, mp, mq, rp, rq
     if ep:
-        return -1.0, 0.0, False, mp, rp, rq
+        return -1.0, 0.0, False, mp, mq, rp, rq
     if eq:
-        return 1.0, 0.0, False, mq, rp, rq
-    return np.nan, 0.0, False, 0.0, 0.0, 0.0
+        return 1.0, 0.0, False, mp, mq, rp, rq
+    return np.nan, 0.0, False, mp, mq, rp, rq
 
 
 @njit(cache=True)
 def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
     """Input angle where ``q`` takes over from ``p`` in ``[lo, hi]``: Newton on the exact
     contacts from ``guess``, safeguarded by bisection (Numerical Recipes' rtsafe); ``μ``
-    there and both one-sided rates, ok. Bisection alone where a contact appears or
-    vanishes (a jump). ``bracketed``: the tables show ``p`` carrying at ``lo`` and ``q`` at
+    there (the larger one-sided value) and both one-sided rates, ok. Bisection alone where
+    a contact appears or vanishes (a jump); the one-sided values are then the last ones
+    seen either side. ``bracketed``: the tables show ``p`` carrying at ``lo`` and ``q`` at
     ``hi``, so the ends need no check."""
     theta = np.full(2, np.nan)
     xl, xh = lo, hi
     phi = min(max(guess, lo), hi)
     step = older = hi - lo
+    p_mu = q_mu = np.nan
+    p_rate = q_rate = 0.0
     for _ in range(100):
-        f, df, smooth, mu, rp, rq = _gap(geometry, d, phi, p, q, delta, theta)
+        f, df, smooth, mp, mq, rp, rq = _gap(geometry, d, phi, p, q, delta, theta)
         if math.isnan(f):
             return np.nan, 0.0, 0.0, 0.0, False
         if f < 0.0:
-            xl = phi
+            xl, p_mu, p_rate = phi, mp, rp
         else:
-            xh = phi
+            xh, q_mu, q_rate = phi, mq, rq
         newton = smooth and df != 0.0 and ((phi - xh) * df - f) * ((phi - xl) * df - f) < 0.0
         if newton and abs(2.0 * f) <= abs(older * df):
             older, step = step, f / df
             # λ is exact to ~1e-16 rad and the pins' rates differ by ~1e-4: the switch
             # angle is settled to ~1e-11 rad, far below anything the figures feel.
             if abs(step) <= 1e-11:
-                return phi - step, mu - rp * step, rp, rq, True
+                return phi - step, mp - rp * step, rp, rq, True
             phi -= step
         else:
             older, step = step, 0.5 * (xh - xl)
             phi = xl + step
         if xh - xl <= 1e-13:
             break
-    if not bracketed and (xl == lo or xh == hi):  # the ends were never seen to bracket it
-        f_lo = _gap(geometry, d, lo, p, q, delta, theta)[0]
-        f_hi = _gap(geometry, d, hi, p, q, delta, theta)[0]
-        if not (f_lo <= 0.0 and f_hi >= 0.0):
+    # An end never evaluated (the switch is at it): take that pin's values there, after
+    # checking that it carries there unless the tables already showed it.
+    if math.isnan(p_mu):
+        f, _, _, p_mu, _, p_rate, _ = _gap(geometry, d, lo, p, q, delta, theta)
+        if math.isnan(f) or math.isinf(p_mu) or (not bracketed and f > 0.0):
             return np.nan, 0.0, 0.0, 0.0, False
-    mp, rp, ep, _ = exact_contact(geometry, d, xl, p, delta)
-    mq, rq, eq, _ = exact_contact(geometry, d, xh, q, delta)
-    if not (ep and eq):
-        return np.nan, 0.0, 0.0, 0.0, False
-    return 0.5 * (xl + xh), max(mp, mq), rp, rq, True
+    if math.isnan(q_mu):
+        f, _, _, _, q_mu, _, q_rate = _gap(geometry, d, hi, p, q, delta, theta)
+        if math.isnan(f) or math.isinf(q_mu) or (not bracketed and f < 0.0):
+            return np.nan, 0.0, 0.0, 0.0, False
+    return 0.5 * (xl + xh), max(p_mu, q_mu), p_rate, q_rate, True
 
 
 # --------------------------------------------------------------------------- envelope and switches
@@ -962,21 +967,20 @@ def _backlash(tables, delta, clearance, slot, value):
 # --------------------------------------------------------------------------- the kernel
 
 
-def _solve_samples(tables, bore_tables, delta, clearance, with_bores):
-    """Figures of every sample, ``(S, 7)``: ratio deviation, λ max, λ min, lost motion [rad],
-    φ0, φ at the first bore contact, status (:data:`OK` or why the sample is doubtful)."""
-    samples = delta.shape[0]
-    out = np.full((samples, 7), np.nan)
+@njit(cache=True)
+def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, last):
+    """Samples ``first .. last − 1`` into ``out``: see :func:`solve_samples`."""
     count = int(tables.grid[1])
-    for s in prange(samples):
-        values = np.empty((2, count))
-        slots = np.empty((2, count), np.int64)
-        xs = np.empty((2, count))
-        angles = np.empty((2, MAX_SWITCHES))
-        switch_values = np.empty((2, MAX_SWITCHES))
+    values = np.empty((2, count))
+    slots = np.empty((2, count), np.int64)
+    xs = np.empty((2, count))
+    angles = np.empty((2, MAX_SWITCHES))
+    switch_values = np.empty((2, MAX_SWITCHES))
+    for s in range(first, last):
         lobe_error = delta[s]
-        status, deviation, lag_switches, peak = _lag(tables, lobe_error, values[0], slots[0], xs[0], angles[0],
-                                                     switch_values[0])  # fmt: skip
+        status, deviation, lag_switches, peak = _lag(
+            tables, lobe_error, values[0], slots[0], xs[0], angles[0], switch_values[0]
+        )
         if status != OK:
             out[s, 6] = status
             continue
@@ -991,14 +995,32 @@ def _solve_samples(tables, bore_tables, delta, clearance, with_bores):
                 out[s, 6] = status
                 continue
             out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], values[0])
-            if math.isnan(out[s, 3]) or math.isnan(out[s, 5]):
+            if math.isnan(out[s, 5]):
                 out[s, 6] = JUMP
                 continue
         out[s, 6] = OK
+
+
+@njit(cache=True, parallel=True)
+def solve_samples(tables, bore_tables, delta, clearance, with_bores, parts):
+    """Figures of every sample, ``(S, 7)``: ratio deviation, λ max, λ min, lost motion [rad],
+    φ0, φ at the first bore contact, status (:data:`OK` or why the sample is doubtful).
+
+    Across this process's threads, in ``parts`` slices of samples (the kernel itself is
+    compiled serially, which numba optimises better than a parallel loop body).
+    """
+    samples = delta.shape[0]
+    out = np.full((samples, 7), np.nan)
+    parts = max(1, min(samples, parts))
+    for part in prange(parts):
+        _solve_range(tables, bore_tables, delta, clearance, with_bores, out,
+                     part * samples // parts, (part + 1) * samples // parts)  # fmt: skip
     return out
 
 
-# The same kernel twice: across this process's threads, and in one thread (for worker
-# processes, which are the parallelism there).
-solve_samples = njit(cache=True, parallel=True)(_solve_samples)
-solve_samples_serial = njit(cache=True)(_solve_samples)
+@njit(cache=True)
+def solve_samples_serial(tables, bore_tables, delta, clearance, with_bores):
+    """:func:`solve_samples` in this thread (for worker processes, which are the parallelism there)."""
+    out = np.full((delta.shape[0], 7), np.nan)
+    _solve_range(tables, bore_tables, delta, clearance, with_bores, out, 0, delta.shape[0])
+    return out

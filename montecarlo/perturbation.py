@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import fastpath
@@ -426,8 +427,11 @@ class PerturbationSolver:
             bore_tables = self._bores
         else:
             bore_tables = _NO_BORES
-        kernel = fastpath.solve_samples if self.parallel else fastpath.solve_samples_serial
-        out = kernel(self.packed, bore_tables, np.ascontiguousarray(delta), np.ascontiguousarray(clearance), bores)
+        arrays = (self.packed, bore_tables, np.ascontiguousarray(delta), np.ascontiguousarray(clearance), bores)
+        if self.parallel:
+            out = fastpath.solve_samples(*arrays, 8 * numba.get_num_threads())
+        else:
+            out = fastpath.solve_samples_serial(*arrays)
         deviation, te_max, te_min, play, phi0, phib, status = out.T
         doubtful = status != fastpath.OK
         result = {
