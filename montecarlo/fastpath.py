@@ -5,25 +5,25 @@ on a fine grid of input angles; these kernels evaluate a sample against those ta
 Both turning directions are written as a smallest-value envelope: the lead direction's
 tables hold ``μ = −λ``, so in either direction ``μ`` grows with the lobe's profile error.
 
-Per sample and direction:
+Per sample:
 
-1. **Envelope.** The grid is cut into blocks of a few steps. For each block and each
+1. **Envelope.** The grid is cut into blocks of one pitch. For each block and each
    contact in it, bounds of ``μ`` over the block's grid points are tabulated at
    ``LEVELS + 1`` profile-error levels; as ``μ`` grows with the error, the levels either
    side of a lobe's error bound its ``μ`` from below and above. Only the contacts whose
    lower bound is under the block's smallest upper bound can carry, and only those are
-   evaluated (a polynomial in the lobe's error) at the block's grid points: one to three
-   of some twenty.
+   evaluated (a polynomial in the lobe's error) at the block's grid points: 1.3 on
+   average of some twenty-five for the Table 1 drive.
 2. **Switches.** Where the carrier changes between grid points, the switch is solved
    with exact contacts (Newton on ``μ_p − μ_q`` from the crossing of the two pins' quintic
    Hermite interpolants, safeguarded by bisection, which alone handles a contact that
    appears or vanishes at a lobe tip). Every other contact that could carry at the
    switch is checked there; if one does, the interval is split and solved again.
-3. **Figures.** Fluctuation from the carriers' rates at the grid points and both
-   one-sided rates at every switch; transmission error from the lag envelope; lost
-   motion as the largest output play over the turn (every grid point, with only the
-   bores that can bind there; every switch; golden section where a peak can hide
-   between grid points); ``φ0`` and ``Δφ`` by bisection along the interpolated lag.
+3. **Figures.** The lag (driving) envelope over the whole turn gives the fluctuation
+   (the carriers' rates at the grid points and both one-sided rates at every switch),
+   the transmission error, and ``φ0`` and ``Δφ`` (bisection along its interpolant).
+   Lost motion is the largest output play over the turn; the lead envelope is computed
+   only in the blocks that can hold it (:func:`_lost_motion`).
 
 A sample the tables cannot vouch for (no carrier, a poorly fitted carrier, a switch
 that does not converge, too many nested carriers) is flagged with its reason; the
@@ -394,25 +394,34 @@ def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
 
 
 @njit(cache=True)
-def _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower):
-    """Lower bound of every contact of block ``b`` for its lobe's error; the block's upper bound."""
-    upper = np.inf
+def _lobe_levels(delta, limit, levels):
+    """The profile-error levels either side of each lobe's error, ``levels`` ``(z1, 2)``."""
     inverse = LEVELS / limit
-    for e in range(entity_count[d, b]):
-        level = delta[entities[d, b, e, 1]] * inverse
+    for j in range(delta.size):
+        level = delta[j] * inverse
         lo = min(int(level), LEVELS)
-        hi = min(lo if level <= lo else lo + 1, LEVELS)
-        lower[e] = bounds[d, b, e, lo, 0]
-        upper = min(upper, bounds[d, b, e, hi, 1])
+        levels[j, 0] = lo
+        levels[j, 1] = min(lo if level <= lo else lo + 1, LEVELS)
+
+
+@njit(cache=True)
+def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
+    """Lower bound of every contact of block ``b`` for its lobe's error (``levels`` from
+    :func:`_lobe_levels`); returns the block's upper bound on the envelope."""
+    upper = np.inf
+    for e in range(entity_count[d, b]):
+        lobe = entities[d, b, e, 1]
+        lower[e] = bounds[d, b, e, levels[lobe, 0], 0]
+        upper = min(upper, bounds[d, b, e, levels[lobe, 1], 1])
     return upper
 
 
 @njit(cache=True)
-def _envelope_block(tables, d, b, delta, value, slot, xs, rates, lower, candidates):
+def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates):
     """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b``; status."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
-    count, steps, limit = int(tables.grid[1]), int(tables.grid[3]), tables.grid[4]
-    upper = _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
+    count, steps = int(tables.grid[1]), int(tables.grid[3])
+    upper = _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
     n = 0
     for e in range(entity_count[d, b]):
         if lower[e] <= upper:
@@ -452,7 +461,7 @@ def _envelope_block(tables, d, b, delta, value, slot, xs, rates, lower, candidat
 
 
 @njit(cache=True)
-def _switches(tables, d, delta, slot, first, last, switch_angle, switch_value, switches, lower):
+def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_value, switches, lower):
     """Solve the carrier switches in grid intervals ``first .. last − 1`` (both ends of each
     computed), appending them after the ``switches`` already found.
 
@@ -463,7 +472,7 @@ def _switches(tables, d, delta, slot, first, last, switch_angle, switch_value, s
         tables.contacts, tables.slot_of, tables.entities, tables.entity_count, tables.bounds
     )  # fmt: skip
     geometry = _geometry(tables)
-    h, limit = tables.grid[0], tables.grid[4]
+    h = tables.grid[0]
     blocks, steps = int(tables.grid[2]), int(tables.grid[3])
     z1 = geometry[0]
     sign = 1.0 if d == 0 else -1.0
@@ -495,7 +504,7 @@ def _switches(tables, d, delta, slot, first, last, switch_angle, switch_value, s
         # A third pin may carry inside the interval: then it is split at the switch
         # found, and each part solved again (a small stack of intervals).
         b = min(a // steps, blocks - 1)
-        _block_bounds(entities, entity_count, bounds, d, b, delta, limit, lower)
+        _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
         stack_lo[0], stack_hi[0], stack_p[0], stack_q[0] = lo_angle, lo_angle + h, p, q
         pending, depth = 1, 0
         start, bracketed = lo_angle + guess * h, pok and qok
@@ -544,7 +553,7 @@ def _switches(tables, d, delta, slot, first, last, switch_angle, switch_value, s
 
 
 @njit(cache=True)
-def _lag(tables, delta, value, slot, xs, switch_angle, switch_value):
+def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
     """The lag (driving) direction over the whole turn: envelope, switches, fluctuation.
 
     Returns status, the largest ratio deviation, the number of switches and the largest
@@ -556,14 +565,14 @@ def _lag(tables, delta, value, slot, xs, switch_angle, switch_value):
     lower = np.empty(tables.entities.shape[2])
     candidates = np.empty(tables.entities.shape[2], np.int64)
     for b in range(blocks):
-        status = _envelope_block(tables, 0, b, delta, value, slot, xs, rates, lower, candidates)
+        status = _envelope_block(tables, 0, b, delta, levels, value, slot, xs, rates, lower, candidates)
         if status != OK:
             return status, 0.0, 0, 0.0
     deviation = 0.0
     for a in range(count):
         deviation = max(deviation, _deviation(rates[a], z1))
     status, at_switches, switches, peak = _switches(
-        tables, 0, delta, slot, 0, count - 1, switch_angle, switch_value, 0, lower
+        tables, 0, delta, levels, slot, 0, count - 1, switch_angle, switch_value, 0, lower
     )
     return status, max(deviation, at_switches), switches, peak
 
@@ -759,7 +768,9 @@ def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_m
 
 
 @njit(cache=True)
-def _lost_motion(tables, bore_tables, delta, clearance, slots, values, xs, switch_angles, switch_values, lag_switches):
+def _lost_motion(
+    tables, bore_tables, delta, lobe_levels, clearance, slots, values, xs, switch_angles, switch_values, lag_switches
+):
     """Largest output play over the turn [rad], and a status.
 
     The lead envelope is computed only where it is needed. Each block of the grid gets a
@@ -773,7 +784,7 @@ def _lost_motion(tables, bore_tables, delta, clearance, slots, values, xs, switc
     """
     contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
     entities, entity_count, bounds = tables.entities, tables.entity_count, tables.bounds
-    h, limit = tables.grid[0], tables.grid[4]
+    h = tables.grid[0]
     count, blocks, steps = int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
     bore_geometry, bore_bounds = bore_tables.geometry, bore_tables.bounds
     clearance_low, clearance_step = bore_tables.clearance[0], bore_tables.clearance[1]
@@ -803,7 +814,7 @@ def _lost_motion(tables, bore_tables, delta, clearance, slots, values, xs, switc
         lag = lag_peak[b]
         for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
             lag = max(lag, values[0, a])
-        lead = _block_bounds(entities, entity_count, bounds, 1, b, delta, limit, lower)
+        lead = _block_bounds(entities, entity_count, bounds, 1, b, lobe_levels, lower)
         top, bottom = np.inf, -np.inf
         for j in range(n_bores):
             top = min(top, bore_bounds[b, j, levels[j, 1], 1])  # m + half grows with the clearance
@@ -822,14 +833,16 @@ def _lost_motion(tables, bore_tables, delta, clearance, slots, values, xs, switc
             break
         for nb in range(max(b - 1, 0), min(b + 2, blocks)):  # the lead envelope here and next door
             if not done[nb]:
-                status = _envelope_block(tables, 1, nb, delta, values[1], slots[1], xs[1], rates, lower, candidates)
+                status = _envelope_block(
+                    tables, 1, nb, delta, lobe_levels, values[1], slots[1], xs[1], rates, lower, candidates
+                )
                 if status != OK:
                     return status, np.nan
                 done[nb] = True
         first = lead_switches
         status, _, lead_switches, _ = _switches(
-            tables, 1, delta, slots[1], b * steps, min((b + 1) * steps, count - 1), lead_angles, lead_values,
-            lead_switches, lower,
+            tables, 1, delta, lobe_levels, slots[1], b * steps, min((b + 1) * steps, count - 1),
+            lead_angles, lead_values, lead_switches, lower,
         )  # fmt: skip
         if status != OK:
             return status, np.nan
@@ -976,10 +989,12 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
     xs = np.empty((2, count))
     angles = np.empty((2, MAX_SWITCHES))
     switch_values = np.empty((2, MAX_SWITCHES))
+    levels = np.empty((delta.shape[1], 2), np.int64)
     for s in range(first, last):
         lobe_error = delta[s]
+        _lobe_levels(lobe_error, tables.grid[4], levels)
         status, deviation, lag_switches, peak = _lag(
-            tables, lobe_error, values[0], slots[0], xs[0], angles[0], switch_values[0]
+            tables, lobe_error, levels, values[0], slots[0], xs[0], angles[0], switch_values[0]
         )
         if status != OK:
             out[s, 6] = status
@@ -989,7 +1004,17 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
         out[s, 2] = _lag_minimum(tables, slots[0], lobe_error, values[0])
         if with_bores:
             status, out[s, 3] = _lost_motion(
-                tables, bore_tables, lobe_error, clearance[s], slots, values, xs, angles, switch_values, lag_switches
+                tables,
+                bore_tables,
+                lobe_error,
+                levels,
+                clearance[s],
+                slots,
+                values,
+                xs,
+                angles,
+                switch_values,
+                lag_switches,
             )
             if status != OK:
                 out[s, 6] = status
