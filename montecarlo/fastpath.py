@@ -417,8 +417,9 @@ def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
 
 
 @njit(cache=True)
-def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates):
-    """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b``; status."""
+def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates, first=0, last=-1):
+    """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b`` (its
+    points ``first .. last``, all by default); status."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
     count, steps = int(tables.grid[1]), int(tables.grid[3])
     upper = _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
@@ -428,7 +429,7 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             candidates[n] = e
             n += 1
     start = b * steps
-    for i in range(steps + 1):
+    for i in range(first, (steps if last < 0 else last) + 1):
         a = start + i
         if a >= count:
             break
@@ -494,7 +495,7 @@ def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_
             g0, g1 = h * (pr0 - qr0), h * (pr1 - qr1)
             k0, k1 = h * h * (pc0 - qc0), h * h * (pc1 - qc1)
             lo, hi = 0.0, 1.0
-            for _ in range(30):
+            for _ in range(20):  # to 1e-6 of a step: Newton on the exact contacts does the rest
                 middle = 0.5 * (lo + hi)
                 if _quintic(f0, g0, k0, f1, g1, k1, middle) > 0.0:
                     hi = middle
@@ -568,9 +569,11 @@ def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
         status = _envelope_block(tables, 0, b, delta, levels, value, slot, xs, rates, lower, candidates)
         if status != OK:
             return status, 0.0, 0, 0.0
-    deviation = 0.0
-    for a in range(count):
-        deviation = max(deviation, _deviation(rates[a], z1))
+    # |i/i0 − 1| grows with the rate's distance from zero either way: only the extremes count.
+    low, high = rates[0], rates[0]
+    for a in range(1, count):
+        low, high = min(low, rates[a]), max(high, rates[a])
+    deviation = max(_deviation(low, z1), _deviation(high, z1))
     status, at_switches, switches, peak = _switches(
         tables, 0, delta, levels, slot, 0, count - 1, switch_angle, switch_value, 0, lower
     )
@@ -821,7 +824,6 @@ def _lost_motion(
             bottom = max(bottom, bore_bounds[b, j, levels[j, 1], 2])  # m − half falls with it
         bound[b] = lag + lead + 1e-3 * abs(lead) + top - bottom if pruned else np.inf
 
-    done = np.zeros(blocks, np.bool_)
     rates = np.empty(count)
     slots[1, :] = -1
     lead_angles, lead_values = switch_angles[1], switch_values[1]
@@ -831,14 +833,20 @@ def _lost_motion(
     for b in np.argsort(-bound):
         if bound[b] < best:
             break
-        for nb in range(max(b - 1, 0), min(b + 2, blocks)):  # the lead envelope here and next door
-            if not done[nb]:
+        # The lead envelope in the block, and at the few points next door that the play's
+        # neighbours and the golden sections reach (two before, three after).
+        for nb, i0, i1 in ((b, 0, steps), (b - 1, steps - 2, steps - 1), (b + 1, 1, 3)):
+            if nb < 0 or nb >= blocks:
+                continue
+            todo = False
+            for a in range(nb * steps + i0, min(nb * steps + i1, count - 1) + 1):
+                todo |= slots[1, a] < 0
+            if todo:
                 status = _envelope_block(
-                    tables, 1, nb, delta, lobe_levels, values[1], slots[1], xs[1], rates, lower, candidates
+                    tables, 1, nb, delta, lobe_levels, values[1], slots[1], xs[1], rates, lower, candidates, i0, i1
                 )
                 if status != OK:
                     return status, np.nan
-                done[nb] = True
         first = lead_switches
         status, _, lead_switches, _ = _switches(
             tables, 1, delta, lobe_levels, slots[1], b * steps, min((b + 1) * steps, count - 1),
@@ -963,18 +971,36 @@ def _backlash(tables, delta, clearance, slot, value):
     interval = a - 1  # following is grid point a; position lies in the interval before it
     row = np.empty((2, 7))
     _fill(contacts, slot_of, 0, slot, delta, interval, h, row)
-    for _ in range(60):
-        middle = 0.5 * (lo + hi)
-        lag = _interpolate(row, middle / h + 0.5 - interval)
+    # The Illinois variant of regula falsi: the gap is smooth in the bracket.
+    f_lo = _bore_gap(geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval), clearance)
+    f_hi = _bore_gap(geometry, bore_angles, hi, _interpolate(row, hi / h + 0.5 - interval), clearance)
+    if math.isnan(f_lo) or math.isnan(f_hi):
+        return phi0, np.nan
+    if f_lo > 0.0:  # closed already at the bracket's start (φ0 itself)
+        return phi0, lo
+    side, x = 0, lo
+    for _ in range(100):
+        previous = x
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        lag = _interpolate(row, x / h + 0.5 - interval)
         if math.isnan(lag):
             return phi0, np.nan
-        if _bore_gap(geometry, bore_angles, middle, lag, clearance) > 0.0:
-            hi = middle
+        f = _bore_gap(geometry, bore_angles, x, lag, clearance)
+        if f > 0.0:
+            hi, f_hi = x, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
         else:
-            lo = middle
-        if hi - lo < 1e-15:
+            lo, f_lo = x, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if f == 0.0 or abs(x - previous) < 1e-15 or hi - lo < 1e-15:
             break
-    return phi0, 0.5 * (lo + hi)
+    return phi0, x
 
 
 # --------------------------------------------------------------------------- the kernel
