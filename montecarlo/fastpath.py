@@ -46,6 +46,7 @@ LEVELS = 64  # profile-error (and clearance) levels of the block bounds
 BLOCK_STEPS = 16  # grid steps per block
 MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
 MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1e-4)
+TURN = 2.0 * math.pi  # every figure is over one input turn, [0, 2π] (the grid reaches half a step beyond)
 _GOLDEN_TOL = 1e-7  # [rad] input angle of a lost-motion peak
 
 # A contact's row in the packed table: x = sqrt(ALPHA + BETA δ), the polynomials are in
@@ -165,58 +166,59 @@ def _deviation(rate, z1):
 
 
 @njit(cache=True)
-def _envelope_at(contacts, slot_of, d, slot, delta, phi, h, count):
-    """``μ`` of the envelope at any input angle: the quintic interpolants of the two end
-    carriers of its grid interval, the smaller. NaN where neither can be interpolated."""
-    position = phi / h + 0.5  # grid point a sits at (a − 1/2) h
-    a = min(max(math.floor(position), 0), count - 2)
-    u = position - a
-    if slot[a] < 0 or slot[a + 1] < 0:  # not computed there
-        return np.nan
-    best = np.inf
-    first = int(contacts[d, a, slot[a], PIN])
-    second = int(contacts[d, a + 1, slot[a + 1], PIN])
-    for end in range(2):
-        pin = first if end == 0 else second
-        if end == 1 and second == first:
-            break
-        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, pin, delta)
-        if ok:
-            value = _quintic(y0, h * r0, h * h * c0, y1, h * r1, h * h * c1, u)
-            if value < best:
-                best = value
-    if best == np.inf:
-        return np.nan
-    return best
-
-
-@njit(cache=True)
 def _fill(contacts, slot_of, d, slot, delta, a, h, row):
-    """Hermite data of the two end carriers of grid interval ``a`` into ``row`` ``(2, 7)``:
-    values, slopes and second derivatives per unit of the interval, and an ok flag."""
+    """The two end carriers of grid interval ``a`` into ``row`` ``(2, 8)``: Hermite data
+    (values, slopes and second derivatives per unit of the interval), whether it can be
+    interpolated, and the ring pin (−1: no second carrier, or not computed)."""
     row[0, 6] = row[1, 6] = 0.0
+    row[0, 7] = row[1, 7] = -1.0
     if slot[a] < 0 or slot[a + 1] < 0:  # not computed there
         return
     first = int(contacts[d, a, slot[a], PIN])
     second = int(contacts[d, a + 1, slot[a + 1], PIN])
-    row[1, 6] = 0.0
     for end in range(2):
         if end == 1 and second == first:
             break
-        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, first if end == 0 else second, delta)
+        pin = first if end == 0 else second
+        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, pin, delta)
         row[end, 0], row[end, 1], row[end, 2] = y0, h * r0, h * h * c0
         row[end, 3], row[end, 4], row[end, 5] = y1, h * r1, h * h * c1
         row[end, 6] = 1.0 if ok else 0.0
+        row[end, 7] = pin
 
 
 @njit(cache=True)
-def _interpolate(row, u):
-    """The envelope inside an interval from :func:`_fill`'s data; NaN if it cannot be."""
+def _interpolate(row, u, geometry, d, phi, delta):
+    """The envelope inside an interval from :func:`_fill`'s data, at ``u`` (``phi``): the
+    smaller of its end carriers' quintic interpolants; where one of them cannot be
+    interpolated (its contact appears or vanishes at a lobe tip inside the interval), the
+    smaller of their exact contacts. NaN if neither exists."""
     best = np.inf
+    exact = row[0, 7] < 0.0
     for end in range(2):
-        if row[end, 6] > 0.0:
-            best = min(best, _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u))
+        if row[end, 7] >= 0.0 and row[end, 6] <= 0.0:
+            exact = True
+    if not exact:
+        for end in range(2):
+            if row[end, 7] >= 0.0:
+                best = min(
+                    best, _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u)
+                )
+    elif row[0, 7] >= 0.0:
+        for end in range(2):
+            if row[end, 7] >= 0.0:
+                best = min(best, exact_contact(geometry, d, phi, int(row[end, 7]), delta)[0])
     return np.nan if best == np.inf else best
+
+
+@njit(cache=True)
+def _envelope_at(contacts, slot_of, geometry, d, slot, delta, phi, h, count):
+    """``μ`` of the envelope at any input angle (:func:`_interpolate`)."""
+    position = phi / h + 0.5  # grid point a sits at (a − 1/2) h
+    a = min(max(math.floor(position), 0), count - 2)
+    row = np.empty((2, 8))
+    _fill(contacts, slot_of, d, slot, delta, a, h, row)
+    return _interpolate(row, position - a, geometry, d, phi, delta)
 
 
 # --------------------------------------------------------------------------- exact contacts
@@ -543,6 +545,8 @@ def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_
                 stack_p[pending + 1], stack_q[pending + 1] = hidden, sq
                 pending += 2
                 continue
+            if phi < 0.0 or phi > TURN:  # the grid's half steps beyond the turn
+                continue
             deviation = max(deviation, _deviation(sign * rp, z1), _deviation(sign * rq, z1))
             if switches >= switch_angle.shape[0]:
                 return OVERFLOW, deviation, switches, peak
@@ -554,11 +558,26 @@ def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_
 
 
 @njit(cache=True)
+def _edge(tables, slot, delta, phi):
+    """The lag envelope's ``μ`` and rate at ``phi`` from the exact contacts of its grid
+    interval's end carriers (for the ends of the turn, between grid points)."""
+    contacts, geometry = tables.contacts, _geometry(tables)
+    h, count = tables.grid[0], int(tables.grid[1])
+    a = min(max(math.floor(phi / h + 0.5), 0), count - 2)
+    best, rate = np.inf, 0.0
+    for end in range(2):
+        mu, r, exists, _ = exact_contact(geometry, 0, phi, int(contacts[0, a + end, slot[a + end], PIN]), delta)
+        if exists and mu < best:
+            best, rate = mu, r
+    return best, rate, best < np.inf
+
+
+@njit(cache=True)
 def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
     """The lag (driving) direction over the whole turn: envelope, switches, fluctuation.
 
     Returns status, the largest ratio deviation, the number of switches and the largest
-    ``μ`` at a switch.
+    ``μ`` at a switch or an end of the turn.
     """
     count, blocks = int(tables.grid[1]), int(tables.grid[2])
     z1 = tables.geometry[0]
@@ -569,24 +588,35 @@ def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
         status = _envelope_block(tables, 0, b, delta, levels, value, slot, xs, rates, lower, candidates)
         if status != OK:
             return status, 0.0, 0, 0.0
-    # |i/i0 − 1| grows with the rate's distance from zero either way: only the extremes count.
-    low, high = rates[0], rates[0]
-    for a in range(1, count):
+    # |i/i0 − 1| grows with the rate's distance from zero either way: only the extremes
+    # count. Grid points 1 .. count − 2 lie inside the turn; its ends are solved exactly.
+    low, high = rates[1], rates[1]
+    for a in range(2, count - 1):
         low, high = min(low, rates[a]), max(high, rates[a])
+    ends = -np.inf
+    for phi in (0.0, TURN):
+        mu, rate, ok = _edge(tables, slot, delta, phi)
+        if not ok:
+            return JUMP, 0.0, 0, 0.0
+        low, high, ends = min(low, rate), max(high, rate), max(ends, mu)
     deviation = max(_deviation(low, z1), _deviation(high, z1))
     status, at_switches, switches, peak = _switches(
         tables, 0, delta, levels, slot, 0, count - 1, switch_angle, switch_value, 0, lower
     )
+    peak = max(peak, ends)
     return status, max(deviation, at_switches), switches, peak
 
 
 @njit(cache=True)
 def _lag_minimum(tables, slot, delta, value):
-    """Smallest lag over the turn: the grid minimum refined along its carrier."""
+    """Smallest lag over the turn: the grid minimum refined along its carrier, and the
+    turn's ends."""
     contacts, slot_of = tables.contacts, tables.slot_of
     h, count = tables.grid[0], int(tables.grid[1])
-    a = np.argmin(value)
+    a = 1 + np.argmin(value[1 : count - 1])
     best = value[a]
+    for phi in (0.0, TURN):
+        best = min(best, _edge(tables, slot, delta, phi)[0])
     pin = int(contacts[0, a, slot[a], PIN])
     ratio = 0.6180339887498949
     for start in (a - 1, a):
@@ -596,7 +626,9 @@ def _lag_minimum(tables, slot, delta, value):
         if not ok:
             continue
         m0, m1, k0, k1 = h * r0, h * r1, h * h * c0, h * h * c1
-        lo, hi = 0.0, 1.0  # golden section on the quintic: the minimum is smooth
+        # golden section on the quintic (the minimum is smooth), inside the turn
+        lo = max(0.0, -((start - 0.5) * h) / h)
+        hi = min(1.0, (TURN - (start - 0.5) * h) / h)
         for _ in range(50):
             c = hi - ratio * (hi - lo)
             e = lo + ratio * (hi - lo)
@@ -704,16 +736,16 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, phi, 
                 n_minus += 1
     # The bracket spans two grid intervals: both directions' carriers there, once.
     base = min(max(math.floor((phi - h) / h + 0.5), 0), count - 4)
-    cache = np.empty((2, 3, 2, 7))
+    cache = np.empty((2, 3, 2, 8))
     for d in range(2):
         for i in range(3):
             _fill(contacts, slot_of, d, slots[d], delta, base + i, h, cache[d, i])
     ratio = 0.6180339887498949
-    lo, hi = phi - h, phi + h
+    lo, hi = max(phi - h, 0.0), min(phi + h, TURN)  # inside the turn
     c = hi - ratio * (hi - lo)
     e = lo + ratio * (hi - lo)
-    fc = _play_cached(geometry, bore_angles, cache, base, h, c, reach, plus, n_plus, minus, n_minus)
-    fe = _play_cached(geometry, bore_angles, cache, base, h, e, reach, plus, n_plus, minus, n_minus)
+    fc = _play_cached(geometry, bore_angles, cache, base, h, c, delta, reach, plus, n_plus, minus, n_minus)
+    fe = _play_cached(geometry, bore_angles, cache, base, h, e, delta, reach, plus, n_plus, minus, n_minus)
     best = max(fc, fe)
     while hi - lo > _GOLDEN_TOL:
         if math.isnan(fc) or math.isnan(fe):
@@ -721,23 +753,23 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, phi, 
         if fc >= fe:
             hi, e, fe = e, c, fc
             c = hi - ratio * (hi - lo)
-            fc = _play_cached(geometry, bore_angles, cache, base, h, c, reach, plus, n_plus, minus, n_minus)
+            fc = _play_cached(geometry, bore_angles, cache, base, h, c, delta, reach, plus, n_plus, minus, n_minus)
             best = max(best, fc)
         else:
             lo, c, fc = c, e, fe
             e = lo + ratio * (hi - lo)
-            fe = _play_cached(geometry, bore_angles, cache, base, h, e, reach, plus, n_plus, minus, n_minus)
+            fe = _play_cached(geometry, bore_angles, cache, base, h, e, delta, reach, plus, n_plus, minus, n_minus)
             best = max(best, fe)
     return best
 
 
 @njit(cache=True)
-def _play_cached(geometry, bore_angles, cache, base, h, phi, reach, plus, n_plus, minus, n_minus):
+def _play_cached(geometry, bore_angles, cache, base, h, phi, delta, reach, plus, n_plus, minus, n_minus):
     position = phi / h + 0.5
     i = min(max(math.floor(position) - base, 0), cache.shape[1] - 1)
     u = position - (base + i)
-    lag = _interpolate(cache[0, i], u)
-    lead = -_interpolate(cache[1, i], u)
+    lag = _interpolate(cache[0, i], u, geometry, 0, phi, delta)
+    lead = -_interpolate(cache[1, i], u, geometry, 1, phi, delta)
     return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
 
 
@@ -855,24 +887,33 @@ def _lost_motion(
         if status != OK:
             return status, np.nan
         n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
-        for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
+        # Grid points 1 .. count − 2 lie inside the turn; its ends are taken as they are.
+        for a in range(max(b * steps, 1), min((b + 1) * steps, count - 2) + 1):
             if math.isnan(play[a]):
                 play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus)
                 best = max(best, play[a])
         for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
-            if 0 <= a < count and math.isnan(play[a]):
+            if 1 <= a < count - 1 and math.isnan(play[a]):
                 other = min(a // steps, blocks - 1)
                 n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, plus, minus)
                 play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_p, minus, n_m)
                 best = max(best, play[a])
                 n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
+        for phi in (0.0, TURN):
+            if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
+                lag = _envelope_at(contacts, slot_of, geometry, 0, slots[0], delta, phi, h, count)
+                lead = -_envelope_at(contacts, slot_of, geometry, 1, slots[1], delta, phi, h, count)
+                value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+                if math.isnan(value):
+                    return JUMP, np.nan
+                best = max(best, value)
         # The switches in this block: kinks of the tooth play, exact.
         for d in range(2):
             for i in range(first if d == 1 else 0, lead_switches if d == 1 else lag_switches):
                 phi = switch_angles[d, i]
                 if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) != b:
                     continue
-                other = _envelope_at(contacts, slot_of, 1 - d, slots[1 - d], delta, phi, h, count)
+                other = _envelope_at(contacts, slot_of, geometry, 1 - d, slots[1 - d], delta, phi, h, count)
                 lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
                 value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
                 if math.isnan(value):
@@ -940,11 +981,11 @@ def _backlash(tables, delta, clearance, slot, value):
         if first < 0:
             return np.nan, np.nan
         lo, hi = max((first - 1.5) * h, 0.0), (first - 0.5) * h
-        row = np.empty((2, 7))
+        row = np.empty((2, 8))
         _fill(contacts, slot_of, 0, slot, delta, first - 1, h, row)
         for _ in range(60):
             middle = 0.5 * (lo + hi)
-            f = _interpolate(row, middle / h + 0.5 - (first - 1)) - middle / z1
+            f = _interpolate(row, middle / h + 0.5 - (first - 1), geometry, 0, middle, delta) - middle / z1
             if math.isnan(f):
                 return np.nan, np.nan
             if f < 0.0:
@@ -969,11 +1010,15 @@ def _backlash(tables, delta, clearance, slot, value):
         following = following + h
     lo, hi = position, following
     interval = a - 1  # following is grid point a; position lies in the interval before it
-    row = np.empty((2, 7))
+    row = np.empty((2, 8))
     _fill(contacts, slot_of, 0, slot, delta, interval, h, row)
     # The Illinois variant of regula falsi: the gap is smooth in the bracket.
-    f_lo = _bore_gap(geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval), clearance)
-    f_hi = _bore_gap(geometry, bore_angles, hi, _interpolate(row, hi / h + 0.5 - interval), clearance)
+    f_lo = _bore_gap(
+        geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval, geometry, 0, lo, delta), clearance
+    )
+    f_hi = _bore_gap(
+        geometry, bore_angles, hi, _interpolate(row, hi / h + 0.5 - interval, geometry, 0, hi, delta), clearance
+    )
     if math.isnan(f_lo) or math.isnan(f_hi):
         return phi0, np.nan
     if f_lo > 0.0:  # closed already at the bracket's start (φ0 itself)
@@ -984,7 +1029,7 @@ def _backlash(tables, delta, clearance, slot, value):
         x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
         if not lo < x < hi:
             x = 0.5 * (lo + hi)
-        lag = _interpolate(row, x / h + 0.5 - interval)
+        lag = _interpolate(row, x / h + 0.5 - interval, geometry, 0, x, delta)
         if math.isnan(lag):
             return phi0, np.nan
         f = _bore_gap(geometry, bore_angles, x, lag, clearance)
@@ -1026,7 +1071,7 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
             out[s, 6] = status
             continue
         out[s, 0] = deviation
-        out[s, 1] = max(values[0].max(), peak)
+        out[s, 1] = max(values[0, 1 : count - 1].max(), peak)
         out[s, 2] = _lag_minimum(tables, slots[0], lobe_error, values[0])
         if with_bores:
             status, out[s, 3] = _lost_motion(

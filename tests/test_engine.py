@@ -159,3 +159,19 @@ def test_bore_bounds_only_skip_bores_that_cannot_bind():
     full = everything.solve(profile, clearance)
     for name in ("lost_motion_arcmin", "phi0_rad", "dphi_rad"):
         np.testing.assert_allclose(pruned[name], full[name], rtol=1e-12, err_msg=name)
+
+
+def test_lost_motion_is_over_one_input_turn():
+    # A sample of the benchmark (seed 1, IT7/IT7, sample 1825) whose play peaks just
+    # past 2π: the grid reaches half a step beyond the turn, and the fast path once
+    # took its play there (1.04 % above the exact solver's).
+    from montecarlo.bench import bench_study
+    from montecarlo.sampling import BLOCK, block_generator, draw_block
+
+    study = bench_study(2500)
+    pz, bz = study.zones(7, 7)
+    errors = draw_block(block_generator(1, 7, 7, 1825 // BLOCK), BLOCK, 43, 8, pz, bz, Distribution(), Distribution())
+    profile, bore = errors.profile[1825 % BLOCK][None], errors.bore[1825 % BLOCK][None]
+    fast = fast_solver(study).solve(profile, bore)
+    exact = solve(study.drive, profile, bore)
+    np.testing.assert_allclose(fast["lost_motion_arcmin"], exact.lost_motion_arcmin, rtol=1e-4)
