@@ -93,21 +93,6 @@ def _geometry(tables):
 
 
 @njit(cache=True)
-def _mu(contacts, d, a, k, delta):
-    """``μ`` and ``x`` of slot ``k`` at grid point ``a`` for lobe error ``delta`` (inf, −1 where absent)."""
-    row = contacts[d, a, k]
-    square = row[ALPHA] + row[BETA] * delta
-    if square < 0.0:
-        return np.inf, -1.0
-    x = math.sqrt(square)
-    v = (x - row[LOW]) * row[SCALE]
-    mu = row[ROTATION]
-    for i in range(1, TERMS):
-        mu = mu * v + row[ROTATION + i]
-    return mu, x
-
-
-@njit(cache=True)
 def _three(contacts, d, a, k, delta):
     """``μ``, ``dμ/dφ1`` and ``d²μ/dφ1²`` of slot ``k`` at grid point ``a``; trusted flag."""
     row = contacts[d, a, k]
@@ -193,21 +178,21 @@ def _interpolate(row, u, geometry, d, phi, delta):
     smaller of its end carriers' quintic interpolants; where one of them cannot be
     interpolated (its contact appears or vanishes at a lobe tip inside the interval), the
     smaller of their exact contacts. NaN if neither exists."""
-    best = np.inf
-    exact = row[0, 7] < 0.0
+    if row[0, 7] < 0.0:  # not computed there
+        return np.nan
+    smooth = True
     for end in range(2):
         if row[end, 7] >= 0.0 and row[end, 6] <= 0.0:
-            exact = True
-    if not exact:
-        for end in range(2):
-            if row[end, 7] >= 0.0:
-                best = min(
-                    best, _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u)
-                )
-    elif row[0, 7] >= 0.0:
-        for end in range(2):
-            if row[end, 7] >= 0.0:
-                best = min(best, exact_contact(geometry, d, phi, int(row[end, 7]), delta)[0])
+            smooth = False
+    best = np.inf
+    for end in range(2):
+        if row[end, 7] < 0.0:
+            continue
+        if smooth:
+            value = _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u)
+        else:
+            value = exact_contact(geometry, d, phi, int(row[end, 7]), delta)[0]
+        best = min(best, value)
     return np.nan if best == np.inf else best
 
 
@@ -627,8 +612,7 @@ def _lag_minimum(tables, slot, delta, value):
             continue
         m0, m1, k0, k1 = h * r0, h * r1, h * h * c0, h * h * c1
         # golden section on the quintic (the minimum is smooth), inside the turn
-        lo = max(0.0, -((start - 0.5) * h) / h)
-        hi = min(1.0, (TURN - (start - 0.5) * h) / h)
+        lo, hi = max(0.0, 0.5 - start), min(1.0, TURN / h + 0.5 - start)  # u of φ = 0 and 2π
         for _ in range(50):
             c = hi - ratio * (hi - lo)
             e = lo + ratio * (hi - lo)
@@ -836,6 +820,7 @@ def _lost_motion(
         levels[j, 0] = int(level)
         levels[j, 1] = min(math.ceil(level), LEVELS)
     plus, minus = np.empty(2 * n_bores, np.int64), np.empty(2 * n_bores, np.int64)
+    next_plus, next_minus = np.empty(n_bores, np.int64), np.empty(n_bores, np.int64)
     lower = np.empty(entities.shape[2])
     candidates = np.empty(entities.shape[2], np.int64)
 
@@ -895,10 +880,9 @@ def _lost_motion(
         for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
             if 1 <= a < count - 1 and math.isnan(play[a]):
                 other = min(a // steps, blocks - 1)
-                n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, plus, minus)
-                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_p, minus, n_m)
+                n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, next_plus, next_minus)
+                play[a] = _grid_play(bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m)
                 best = max(best, play[a])
-                n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b, levels, pruned, plus, minus)
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
                 lag = _envelope_at(contacts, slot_of, geometry, 0, slots[0], delta, phi, h, count)

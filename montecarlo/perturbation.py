@@ -66,7 +66,6 @@ class _Table:
     curvature: np.ndarray  # (A, K, D+1) x³·d²λ/dφ1² [1/rad]
     kept: np.ndarray  # bool: a contact that can carry (else padding)
     trusted: np.ndarray  # bool: fit error below _RELIABLE and not padding
-    fit_error: np.ndarray  # (A, K) largest relative error of λ and rate between the nodes
 
 
 _NO_BORES = fastpath.BoreTables(np.zeros((1, 1, 6)), np.array([0.0, 1.0]), np.zeros((1, 1, fastpath.LEVELS + 1, 4)))
@@ -163,7 +162,6 @@ class PerturbationSolver:
             curvature=base["curvature"][at],
             kept=kept,
             trusted=kept & (base["error"][at] <= _RELIABLE),
-            fit_error=np.where(kept, base["error"][at], 0.0),
         )
 
     def _fit(self, angles: np.ndarray, direction: int) -> dict[str, np.ndarray]:

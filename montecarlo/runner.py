@@ -183,18 +183,12 @@ def _solver_of(study: Study):
     return _WORKER_SOLVER[key]
 
 
-def _solve_chunk(study: Study, chunk: Chunk):
-    """A chunk in a worker process (pool or Dask): the workers are the parallelism, so the
-    fast solver runs in one thread there."""
+def _solve_chunk(study: Study, chunk: Chunk, parallel: bool = False):
+    """One chunk with this process's fast solver: across its threads (``parallel``, for the
+    serial path), or in one thread in a worker process (pool or Dask), where the workers
+    are the parallelism."""
     solver = _solver_of(study)
-    solver.parallel = False
-    return run_chunk(study, solver, chunk)
-
-
-def _solve_here(study: Study, chunk: Chunk):
-    """A chunk in this process, across its threads."""
-    solver = _solver_of(study)
-    solver.parallel = True
+    solver.parallel = parallel
     return run_chunk(study, solver, chunk)
 
 
@@ -237,7 +231,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                     on_result(done, future.result())
             return
         for chunk in chunks:
-            on_result(chunk, _solve_here(study, chunk))
+            on_result(chunk, _solve_chunk(study, chunk, parallel=True))
 
     yield compute
 
