@@ -45,6 +45,9 @@ from numba import njit, prange
 LEVELS = 64  # profile-error (and clearance) levels of the block bounds
 BLOCK_STEPS = 16  # grid steps per block
 MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
+HIDDEN_PINS = 2  # pins carrying strictly inside one grid interval, per interval and direction
+ROW_PINS = 2 + HIDDEN_PINS  # carriers of one interval: its two ends and the hidden ones
+ROOT_STEPS = 3.0  # a contact is interpolated where x is at least this many steps of u (see _interpolable)
 MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1e-4)
 TURN = 2.0 * math.pi  # every figure is over one input turn, [0, 2π] (the grid reaches half a step beyond)
 _GOLDEN_TOL = 1e-7  # [rad] input angle of a lost-motion peak
@@ -151,25 +154,65 @@ def _deviation(rate, z1):
 
 
 @njit(cache=True)
-def _fill(contacts, slot_of, d, slot, delta, a, h, row):
-    """The two end carriers of grid interval ``a`` into ``row`` ``(2, 8)``: Hermite data
-    (values, slopes and second derivatives per unit of the interval), whether it can be
-    interpolated, and the ring pin (−1: no second carrier, or not computed)."""
-    row[0, 6] = row[1, 6] = 0.0
-    row[0, 7] = row[1, 7] = -1.0
+def _fill(contacts, slot_of, d, slot, hidden, delta, a, h, z1, row):
+    """The carriers of grid interval ``a`` into ``row`` ``(ROW_PINS, 8)``: its two end
+    carriers and the pins :func:`_switches` found carrying inside it (``hidden[d, a]``),
+    each with its Hermite data (values, slopes and second derivatives per unit of the
+    interval), whether it can be interpolated, and the ring pin (−1: none, or not
+    computed). A contact in its tip form (``BETA < 0``: it appears or vanishes at a lobe
+    tip near the interval) is not interpolated: it goes like a square root of the angle
+    to its end, which no polynomial follows."""
+    for end in range(ROW_PINS):
+        row[end, 6] = 0.0
+        row[end, 7] = -1.0
     if slot[a] < 0 or slot[a + 1] < 0:  # not computed there
         return
-    first = int(contacts[d, a, slot[a], PIN])
-    second = int(contacts[d, a + 1, slot[a + 1], PIN])
-    for end in range(2):
-        if end == 1 and second == first:
-            break
-        pin = first if end == 0 else second
+    n = 0
+    for end in range(ROW_PINS):
+        if end == 0:
+            pin = int(contacts[d, a, slot[a], PIN])
+        elif end == 1:
+            pin = int(contacts[d, a + 1, slot[a + 1], PIN])
+        else:
+            pin = hidden[d, a, end - 2]
+        if pin < 0:
+            continue
+        seen = False
+        for i in range(n):
+            seen |= int(row[i, 7]) == pin
+        if seen:
+            continue
         y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, d, a, pin, delta)
-        row[end, 0], row[end, 1], row[end, 2] = y0, h * r0, h * h * c0
-        row[end, 3], row[end, 4], row[end, 5] = y1, h * r1, h * h * c1
-        row[end, 6] = 1.0 if ok else 0.0
-        row[end, 7] = pin
+        if ok:
+            ok = _interpolable(contacts, d, a, slot_of[d, a, pin], delta, h, z1) and _interpolable(
+                contacts, d, a + 1, slot_of[d, a + 1, pin], delta, h, z1
+            )
+        row[n, 0], row[n, 1], row[n, 2] = y0, h * r0, h * h * c0
+        row[n, 3], row[n, 4], row[n, 5] = y1, h * r1, h * h * c1
+        row[n, 6] = 1.0 if ok else 0.0
+        row[n, 7] = pin
+        n += 1
+
+
+@njit(cache=True)
+def _interpolable(contacts, d, a, k, delta, h, z1):
+    """Whether slot ``k``'s contact at grid point ``a`` is smooth enough in the input angle
+    for the quintic interpolant of a grid interval.
+
+    Its ``λ`` is analytic in ``x = sqrt(α + β δ)`` (:mod:`montecarlo.perturbation`), not in
+    the angle. In the tip form (``β < 0``) the contact appears or vanishes at a lobe tip
+    nearby and goes like a square root of the angle to that end, which no polynomial
+    follows. In the root form ``x = sqrt(u² + δ/c)``, ``u`` the pin's offset from its
+    valley root, which moves by ``h/z1`` per grid step: a branch point ``sqrt(δ/c)`` from
+    the real axis, so the interpolant holds (to 1e-10 rad, measured) only where ``x`` is
+    at least ``ROOT_STEPS`` steps of ``u``.
+    """
+    beta = contacts[d, a, k, BETA]
+    if beta <= 0.0:
+        return False
+    square = contacts[d, a, k, ALPHA] + beta * delta[int(contacts[d, a, k, LOBE])]
+    limit = ROOT_STEPS * h / z1
+    return square >= limit * limit
 
 
 @njit(cache=True)
@@ -181,11 +224,11 @@ def _interpolate(row, u, geometry, d, phi, delta):
     if row[0, 7] < 0.0:  # not computed there
         return np.nan
     smooth = True
-    for end in range(2):
+    for end in range(ROW_PINS):
         if row[end, 7] >= 0.0 and row[end, 6] <= 0.0:
             smooth = False
     best = np.inf
-    for end in range(2):
+    for end in range(ROW_PINS):
         if row[end, 7] < 0.0:
             continue
         if smooth:
@@ -197,12 +240,12 @@ def _interpolate(row, u, geometry, d, phi, delta):
 
 
 @njit(cache=True)
-def _envelope_at(contacts, slot_of, geometry, d, slot, delta, phi, h, count):
+def _envelope_at(contacts, slot_of, geometry, d, slot, hidden, delta, phi, h, count):
     """``μ`` of the envelope at any input angle (:func:`_interpolate`)."""
     position = phi / h + 0.5  # grid point a sits at (a − 1/2) h
     a = min(max(math.floor(position), 0), count - 2)
-    row = np.empty((2, 8))
-    _fill(contacts, slot_of, d, slot, delta, a, h, row)
+    row = np.empty((ROW_PINS, 8))
+    _fill(contacts, slot_of, d, slot, hidden, delta, a, h, geometry[0], row)
     return _interpolate(row, position - a, geometry, d, phi, delta)
 
 
@@ -449,9 +492,10 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
 
 
 @njit(cache=True)
-def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_value, switches, lower):
+def _switches(tables, d, delta, levels, slot, hidden, first, last, switch_angle, switch_value, switches, lower):
     """Solve the carrier switches in grid intervals ``first .. last − 1`` (both ends of each
-    computed), appending them after the ``switches`` already found.
+    computed), appending them after the ``switches`` already found. A pin found carrying
+    strictly inside an interval is recorded in ``hidden[d, a]``, for the interpolants.
 
     Returns status, the largest ratio deviation of the one-sided rates, the number of
     switches and the largest ``μ`` at one of the new switches.
@@ -506,7 +550,7 @@ def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_
             if not ok:
                 return JUMP, deviation, switches, peak
             slack = 1e-12 + 0.05 * abs(mu)  # the block bounds hold at grid points only
-            lowest, hidden = mu - 1e-13 - 1e-9 * abs(mu), -1
+            lowest, inner = mu - 1e-13 - 1e-9 * abs(mu), -1
             u = (phi - lo_angle) / h
             for e in range(entity_count[d, b]):
                 if lower[e] > mu + slack:
@@ -521,13 +565,23 @@ def _switches(tables, d, delta, levels, slot, first, last, switch_angle, switch_
                         continue
                 mr, _, er, _ = exact_contact(geometry, d, phi, r, delta)
                 if er and mr < lowest:
-                    lowest, hidden = mr, r
-            if hidden >= 0:
+                    lowest, inner = mr, r
+            if inner >= 0:
                 if pending + 2 > stack_lo.shape[0] or depth > 8:
                     return HIDDEN, deviation, switches, peak
-                stack_lo[pending], stack_hi[pending], stack_p[pending], stack_q[pending] = lo, phi, sp, hidden
+                known = False
+                for i in range(HIDDEN_PINS):
+                    known |= hidden[d, a, i] == inner
+                if not known:
+                    if hidden[d, a, HIDDEN_PINS - 1] >= 0:
+                        return HIDDEN, deviation, switches, peak
+                    i = 0
+                    while hidden[d, a, i] >= 0:
+                        i += 1
+                    hidden[d, a, i] = inner
+                stack_lo[pending], stack_hi[pending], stack_p[pending], stack_q[pending] = lo, phi, sp, inner
                 stack_lo[pending + 1], stack_hi[pending + 1] = phi, hi
-                stack_p[pending + 1], stack_q[pending + 1] = hidden, sq
+                stack_p[pending + 1], stack_q[pending + 1] = inner, sq
                 pending += 2
                 continue
             if phi < 0.0 or phi > TURN:  # the grid's half steps beyond the turn
@@ -558,7 +612,7 @@ def _edge(tables, slot, delta, phi):
 
 
 @njit(cache=True)
-def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
+def _lag(tables, delta, levels, value, slot, hidden, xs, switch_angle, switch_value):
     """The lag (driving) direction over the whole turn: envelope, switches, fluctuation.
 
     Returns status, the largest ratio deviation, the number of switches and the largest
@@ -586,7 +640,7 @@ def _lag(tables, delta, levels, value, slot, xs, switch_angle, switch_value):
         low, high, ends = min(low, rate), max(high, rate), max(ends, mu)
     deviation = max(_deviation(low, z1), _deviation(high, z1))
     status, at_switches, switches, peak = _switches(
-        tables, 0, delta, levels, slot, 0, count - 1, switch_angle, switch_value, 0, lower
+        tables, 0, delta, levels, slot, hidden, 0, count - 1, switch_angle, switch_value, 0, lower
     )
     peak = max(peak, ends)
     return status, max(deviation, at_switches), switches, peak
@@ -699,7 +753,7 @@ def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, m
 
 
 @njit(cache=True)
-def _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, phi, plus, minus):
+def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, phi, plus, minus):
     """Largest play within one grid step of ``phi``, by golden section [rad]."""
     contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
     h, count, blocks, steps = tables.grid[0], int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
@@ -720,10 +774,10 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, phi, 
                 n_minus += 1
     # The bracket spans two grid intervals: both directions' carriers there, once.
     base = min(max(math.floor((phi - h) / h + 0.5), 0), count - 4)
-    cache = np.empty((2, 3, 2, 8))
+    cache = np.empty((2, 3, ROW_PINS, 8))
     for d in range(2):
         for i in range(3):
-            _fill(contacts, slot_of, d, slots[d], delta, base + i, h, cache[d, i])
+            _fill(contacts, slot_of, d, slots[d], hidden, delta, base + i, h, geometry[0], cache[d, i])
     ratio = 0.6180339887498949
     lo, hi = max(phi - h, 0.0), min(phi + h, TURN)  # inside the turn
     c = hi - ratio * (hi - lo)
@@ -788,8 +842,9 @@ def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_m
 
 @njit(cache=True)
 def _lost_motion(
-    tables, bore_tables, delta, lobe_levels, clearance, slots, values, xs, switch_angles, switch_values, lag_switches
-):
+    tables, bore_tables, delta, lobe_levels, clearance, slots, hidden, values, xs, switch_angles, switch_values,
+    lag_switches,
+):  # fmt: skip
     """Largest output play over the turn [rad], and a status.
 
     The lead envelope is computed only where it is needed. Each block of the grid gets a
@@ -866,7 +921,7 @@ def _lost_motion(
                     return status, np.nan
         first = lead_switches
         status, _, lead_switches, _ = _switches(
-            tables, 1, delta, lobe_levels, slots[1], b * steps, min((b + 1) * steps, count - 1),
+            tables, 1, delta, lobe_levels, slots[1], hidden, b * steps, min((b + 1) * steps, count - 1),
             lead_angles, lead_values, lead_switches, lower,
         )  # fmt: skip
         if status != OK:
@@ -885,8 +940,8 @@ def _lost_motion(
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
-                lag = _envelope_at(contacts, slot_of, geometry, 0, slots[0], delta, phi, h, count)
-                lead = -_envelope_at(contacts, slot_of, geometry, 1, slots[1], delta, phi, h, count)
+                lag = _envelope_at(contacts, slot_of, geometry, 0, slots[0], hidden, delta, phi, h, count)
+                lead = -_envelope_at(contacts, slot_of, geometry, 1, slots[1], hidden, delta, phi, h, count)
                 value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
                 if math.isnan(value):
                     return JUMP, np.nan
@@ -897,7 +952,7 @@ def _lost_motion(
                 phi = switch_angles[d, i]
                 if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) != b:
                     continue
-                other = _envelope_at(contacts, slot_of, geometry, 1 - d, slots[1 - d], delta, phi, h, count)
+                other = _envelope_at(contacts, slot_of, geometry, 1 - d, slots[1 - d], hidden, delta, phi, h, count)
                 lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
                 value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
                 if math.isnan(value):
@@ -925,7 +980,9 @@ def _lost_motion(
     for a in peaks:
         if play[a] + _step_change(play, a) < result:
             continue
-        refined = _refine_play(tables, bore_bounds, delta, reach, slots, levels, pruned, (a - 0.5) * h, plus, minus)
+        refined = _refine_play(
+            tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, (a - 0.5) * h, plus, minus
+        )
         if math.isnan(refined):
             return JUMP, np.nan
         result = max(result, refined)
@@ -949,7 +1006,7 @@ def _bore_gap(geometry, bore_angles, phi, lag, clearance):
 
 
 @njit(cache=True)
-def _backlash(tables, delta, clearance, slot, value):
+def _backlash(tables, delta, clearance, slot, hidden, value):
     """``φ0`` and the input angle of the first bore contact [rad]; NaN where unsure."""
     contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
     h, count = tables.grid[0], int(tables.grid[1])
@@ -965,8 +1022,8 @@ def _backlash(tables, delta, clearance, slot, value):
         if first < 0:
             return np.nan, np.nan
         lo, hi = max((first - 1.5) * h, 0.0), (first - 0.5) * h
-        row = np.empty((2, 8))
-        _fill(contacts, slot_of, 0, slot, delta, first - 1, h, row)
+        row = np.empty((ROW_PINS, 8))
+        _fill(contacts, slot_of, 0, slot, hidden, delta, first - 1, h, z1, row)
         for _ in range(60):
             middle = 0.5 * (lo + hi)
             f = _interpolate(row, middle / h + 0.5 - (first - 1), geometry, 0, middle, delta) - middle / z1
@@ -994,8 +1051,8 @@ def _backlash(tables, delta, clearance, slot, value):
         following = following + h
     lo, hi = position, following
     interval = a - 1  # following is grid point a; position lies in the interval before it
-    row = np.empty((2, 8))
-    _fill(contacts, slot_of, 0, slot, delta, interval, h, row)
+    row = np.empty((ROW_PINS, 8))
+    _fill(contacts, slot_of, 0, slot, hidden, delta, interval, h, z1, row)
     # The Illinois variant of regula falsi: the gap is smooth in the bracket.
     f_lo = _bore_gap(
         geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval, geometry, 0, lo, delta), clearance
@@ -1045,11 +1102,13 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
     angles = np.empty((2, MAX_SWITCHES))
     switch_values = np.empty((2, MAX_SWITCHES))
     levels = np.empty((delta.shape[1], 2), np.int64)
+    hidden = np.empty((2, count, HIDDEN_PINS), np.int64)
     for s in range(first, last):
         lobe_error = delta[s]
+        hidden[:] = -1
         _lobe_levels(lobe_error, tables.grid[4], levels)
         status, deviation, lag_switches, peak = _lag(
-            tables, lobe_error, levels, values[0], slots[0], xs[0], angles[0], switch_values[0]
+            tables, lobe_error, levels, values[0], slots[0], hidden, xs[0], angles[0], switch_values[0]
         )
         if status != OK:
             out[s, 6] = status
@@ -1065,6 +1124,7 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
                 levels,
                 clearance[s],
                 slots,
+                hidden,
                 values,
                 xs,
                 angles,
@@ -1074,7 +1134,7 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
             if status != OK:
                 out[s, 6] = status
                 continue
-            out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], values[0])
+            out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], hidden, values[0])
             if math.isnan(out[s, 5]):
                 out[s, 6] = JUMP
                 continue

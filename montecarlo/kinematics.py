@@ -23,17 +23,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
+from . import contact
 from .geometry import Drive
 
 ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
 
-_THETA_TOL = 1e-13  # [rad] contact parameter; λ is then exact to ~1e-14 rad
 _ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
 _MAX_ITER = 200
-_CHUNK = 400_000  # elements per contact solve, to bound memory
+_PARALLEL_CONTACTS = 200_000  # contacts of one envelope worth this process's threads
 
 
 class SolverError(RuntimeError):
@@ -207,58 +208,19 @@ def pin_contact(
 def flank_contact(
     drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
 ) -> _Contact:
-    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm]."""
-    z1, n = drive.z1, drive.ring_pins
+    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm].
+
+    Each element is one compiled contact solve (:func:`montecarlo.contact.flank`).
+    """
     input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
-    pin_angle = 2 * np.pi * pin / n
-    valley, signed_offset = _valley(drive, input_angle, pin)
-    root = 2 * np.pi * valley / z1
-    half = np.pi / z1
-    offset = np.abs(signed_offset)
-    if direction > 0:  # falling flank of the lobe before the valley
-        lo, hi, guess = root - half, root, root - offset
-    else:  # rising flank of the lobe after it
-        lo, hi, guess = root, root + half, root + offset
     shape = delta.shape
-
-    centre = drive.eccentricity * np.exp(1j * input_angle)  # O2
-    v = drive.pin_circle_radius * np.exp(1j * pin_angle) - centre  # P_k − O2
-    rho2 = np.abs(v) ** 2
-    delta_flat, rho2_flat = delta.ravel(), rho2.ravel()
-    lo, hi, guess = lo.ravel(), hi.ravel(), guess.ravel()
-
-    def fdf(theta: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g, dg = actual_curve(drive, theta, delta_flat[index])
-        return np.abs(g) ** 2 - rho2_flat[index], 2 * _dot(g, dg)
-
-    everything = np.arange(lo.size)
-    f_lo, f_hi = fdf(lo, everything)[0], fdf(hi, everything)[0]
-    exists = f_lo * f_hi <= 0
-    chosen = np.flatnonzero(exists)
-    theta = guess.copy()
-    theta[chosen], converged = _rtsafe(
-        lambda x, i: fdf(x, chosen[i]), lo[chosen], hi[chosen], guess[chosen], _THETA_TOL, f_lo[chosen], f_hi[chosen]
-    )
-    if not converged.all():
-        raise SolverError(f"tooth contact did not converge for {np.count_nonzero(~converged)} pin positions")
-    theta, exists = theta.reshape(shape), exists.reshape(shape)
-
-    g, dg = actual_curve(drive, theta, delta)
-    rotation = np.angle(v * np.conj(g) * np.exp(1j * input_angle / z1))
-    dv = -1j * centre
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dtheta = _dot(v, dv) / _dot(g, dg)
-    # At an exact root or tip (possible only with δ = 0) the conjugate value holds.
-    dtheta = np.where(np.isfinite(dtheta), dtheta, 1.0 / z1)
-    rate = _cross(v, dv) / rho2 - _cross(g, dg) / np.abs(g) ** 2 * dtheta + 1.0 / z1
-    # A pin on its own flank of an error-free lobe is the conjugate contact: λ ≡ 0. Said
-    # exactly, because near a root or a tip the quotient above is 0/0 in floating point.
-    own = (signed_offset < 0) if direction > 0 else (signed_offset > 0)
-    conjugate = own & (delta == 0)
-    rotation = np.where(conjugate, 0.0, rotation)
-    rate = np.where(conjugate, 0.0, rate)
-    sentinel = np.inf if direction > 0 else -np.inf
-    return _Contact(np.where(exists, rotation, sentinel), np.where(exists, rate, 0.0))
+    rotation, rate = np.empty(delta.size), np.empty(delta.size)
+    contact.flanks(
+        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
+        np.ascontiguousarray(input_angle, dtype=float).ravel(), np.ascontiguousarray(pin, dtype=np.int64).ravel(),
+        np.ascontiguousarray(delta, dtype=float).ravel(), rotation, rate,
+    )  # fmt: skip
+    return _Contact(rotation.reshape(shape), rate.reshape(shape))
 
 
 @dataclass(frozen=True)
@@ -281,21 +243,19 @@ def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndar
         Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
     """
     s = profile_error.shape[0]
-    angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
-    k = drive.ring_pins
-    pins = np.arange(k)[None, None, :]
-    cases = np.arange(s)[:, None, None]
-    step = max(1, _CHUNK // (s * k))
+    angles = np.ascontiguousarray(np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1])))
     rotation = np.empty(angles.shape)
     rate = np.empty(angles.shape)
     carrier = np.empty(angles.shape, dtype=np.int64)
-    for start in range(0, angles.shape[1], step):  # chunks of angles bound the memory
-        part = slice(start, start + step)
-        contact = pin_contact(drive, angles[:, part, None], pins, profile_error, cases, direction)
-        best = np.argmin(contact.rotation, axis=-1) if direction > 0 else np.argmax(contact.rotation, axis=-1)
-        rotation[:, part] = np.take_along_axis(contact.rotation, best[..., None], -1)[..., 0]
-        rate[:, part] = np.take_along_axis(contact.rate, best[..., None], -1)[..., 0]
-        carrier[:, part] = best
+    arguments = (
+        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction), angles,
+        np.ascontiguousarray(profile_error, dtype=float), rotation, rate, carrier,
+    )  # fmt: skip
+    threads = numba.get_num_threads()
+    if threads > 1 and s > 1 and angles.size * drive.ring_pins >= _PARALLEL_CONTACTS:
+        contact.envelope_parallel(*arguments, 4 * threads)
+    else:  # a thread start costs more than a few thousand contacts
+        contact.envelope(*arguments, 0, s)
     if not np.all(np.isfinite(rotation)):
         raise SolverError("no ring pin touches the disc at some input angle: the profile error is too large")
     return _Envelope(rotation, rate, carrier)
@@ -360,11 +320,22 @@ def _locate_switches(
         left, right = np.maximum(phi - side, lo), np.minimum(phi + side, hi)
         cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
         cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
+        # Within ~1e-13 rad of a lobe tip a contact's existence is round-off: where the
+        # one-sided contact is missing that close, look a little further from the switch.
+        for factor in (1e2, 1e4, 1e6):
+            missing_p, missing_q = ~np.isfinite(cp.rotation), ~np.isfinite(cq.rotation)
+            if not (missing_p.any() or missing_q.any()):
+                break
+            left = np.where(missing_p, np.maximum(phi - factor * side, lo), left)
+            right = np.where(missing_q, np.minimum(phi + factor * side, hi), right)
+            cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
+            cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
         pins = np.arange(drive.ring_pins)[None, :]
         ok = np.ones(case.shape, bool)
         for where, carrier in ((left, cp), (right, cq)):
             everyone = pin_contact(drive, where[:, None], pins, profile_error, case[:, None], direction).rotation
             extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
+            ok &= np.isfinite(carrier.rotation)
             ok &= direction * (carrier.rotation - extreme) <= 1e-13 + 1e-9 * np.abs(carrier.rotation)
         peak = np.maximum(cp.rotation, cq.rotation) if direction > 0 else np.minimum(cp.rotation, cq.rotation)
         found.append((case[ok], phi[ok], peak[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
@@ -755,15 +726,32 @@ def _lost_motion(
         )
 
     grid_play = play(turn, lag, lead)
-    lo, hi = _bracket(turn, grid_play.argmax(axis=1))
+    best = grid_play.max(axis=1)
+    # Every grid maximum whose neighbourhood can hold more than the largest grid value:
+    # between grid points a peak rises above its grid point by at most about the play's
+    # change over one step. The narrowest peak may be the highest.
+    # The turn is periodic: the last point is the first again.
+    count = grid_play.shape[1]
+    index = np.arange(count)
+    left = grid_play[:, np.where(index > 0, index - 1, count - 2)]
+    right = grid_play[:, np.where(index < count - 1, index + 1, 1)]
+    rise = np.maximum(np.abs(grid_play - left), np.abs(right - grid_play))
+    peak = (grid_play >= left) & (grid_play >= right) & (grid_play + rise >= best[:, None])
+    case, a = np.nonzero(peak)
+    lo, hi = _bracket(turn[case], a)
 
     def at(phi: np.ndarray) -> np.ndarray:
-        lag_at = tooth_envelope(drive, phi, delta, +1).rotation
-        lead_at = tooth_envelope(drive, phi, delta, -1).rotation
-        return play(phi, lag_at, lead_at)
+        lag_at = tooth_envelope(drive, phi, delta[case], +1).rotation
+        lead_at = tooth_envelope(drive, phi, delta[case], -1).rotation
+        nominal = -phi / z1
+        return _output_range(drive, phi, nominal + lag_at, clearance[case], +1) - _output_range(
+            drive, phi, nominal + lead_at, clearance[case], -1
+        )
 
     # The peak is often a kink of an envelope: 1e-9 rad there is ~1e-12 rad of play.
-    return np.maximum(_golden_max(at, lo, hi, 1e-9), grid_play.max(axis=1))
+    refined = _golden_max(at, lo, hi, 1e-9)
+    np.maximum.at(best, case, refined)
+    return best
 
 
 def _tile(per_pitch: np.ndarray, pitches: int) -> np.ndarray:

@@ -175,3 +175,73 @@ def test_lost_motion_is_over_one_input_turn():
     fast = fast_solver(study).solve(profile, bore)
     exact = solve(study.drive, profile, bore)
     np.testing.assert_allclose(fast["lost_motion_arcmin"], exact.lost_motion_arcmin, rtol=1e-4)
+
+
+def _table1_sample(seed: int, profile_grade: int, bore_grade: int, sample: int):
+    """Sample ``sample`` of a run of the Table 1 drive with a different error on every
+    tooth and bore (uniform, tooth_to_tooth = 1), as ``montecarlo run`` draws it."""
+    from montecarlo.bench import bench_study
+    from montecarlo.sampling import BLOCK, block_generator, draw_block
+
+    study = bench_study(BLOCK)
+    pz, bz = study.zones(profile_grade, bore_grade)
+    generator = block_generator(seed, profile_grade, bore_grade, sample // BLOCK)
+    errors = draw_block(generator, BLOCK, 43, 8, pz, bz, Distribution(), Distribution())
+    return study, errors.profile[sample % BLOCK][None], errors.bore[sample % BLOCK][None]
+
+
+@pytest.mark.parametrize(
+    ("seed", "sample", "why"),
+    [
+        # Issue 12, seed 21, IT7/IT7: a third ring pin carries strictly inside one grid
+        # step of the lead envelope; the golden section once interpolated only the two end
+        # carriers there (0.95396 against the exact 0.95249 arcmin, 0.15 % high).
+        (21, 5202, "hidden carrier"),
+        # Issue 12, seed 11, IT7/IT7, a tip event (fluctuation 77 %): the carrier's contact
+        # had just appeared at a lobe tip, where it goes like a square root of the input
+        # angle; its quintic interpolant read 1.46175 against the exact 0.99228 arcmin.
+        (11, 2880, "contact at a lobe tip"),
+    ],
+)
+def test_fast_lost_motion_of_the_samples_that_stopped_runs(seed, sample, why):
+    study, profile, bore = _table1_sample(seed, 7, 7, sample)
+    fast = fast_solver(study).solve(profile, bore)
+    exact = solve(study.drive, profile, bore)
+    assert not fast["exact"][0], why  # answered by the fast path itself, not its fallback
+    # The run-time audit's tolerance for lost motion, 0.1 %; the fix gives ~1e-8.
+    np.testing.assert_allclose(fast["lost_motion_arcmin"], exact.lost_motion_arcmin, rtol=1e-6, err_msg=why)
+
+
+def test_fast_phi0_where_a_carrier_crosses_its_valley_root():
+    # Found by the tip-event sweep (seed 5, IT7/IT7, sample 590): φ0 lies in the grid step
+    # where the carrying pin passes the root of its valley on a lobe with almost no error;
+    # λ there is |u|-like in the angle and the quintic interpolant put φ0 12 % high.
+    study, profile, bore = _table1_sample(5, 7, 7, 590)
+    fast = fast_solver(study).solve(profile, bore)
+    exact = solve(study.drive, profile, bore)
+    np.testing.assert_allclose(fast["phi0_rad"], exact.phi0_rad, rtol=1e-4)
+    np.testing.assert_allclose(fast["dphi_rad"], exact.dphi_rad, rtol=1e-4)
+
+
+def test_fast_path_agrees_with_the_exact_solver_on_tip_events():
+    # 2,000 fully per-tooth samples of the Table 1 drive at IT7/IT7; about 3 % are tip
+    # events (rigid fluctuation >= 50 %). On those, every figure must agree as on any other
+    # sample: lost motion 0.1 % (the audit's tolerance), the fluctuation a tip event in both.
+    from montecarlo.bench import bench_study
+    from montecarlo.sampling import BLOCK, block_generator, draw_block
+
+    study = bench_study(2000)
+    pz, bz = study.zones(7, 7)
+    blocks = [draw_block(block_generator(3, 7, 7, b), BLOCK, 43, 8, pz, bz, Distribution(), Distribution())
+              for b in range(4)]  # fmt: skip
+    profile = np.concatenate([b.profile for b in blocks])
+    bore = np.concatenate([b.bore for b in blocks])
+    fast = fast_solver(study).solve(profile, bore)
+    tip = np.flatnonzero(fast["fluctuation_percent"] >= 50.0)
+    assert 20 <= tip.size <= 150  # about 3 %: the sweep measures something
+    exact = solve(study.drive, profile[tip], bore[tip])
+    assert np.all(exact.fluctuation_percent >= 50.0)
+    np.testing.assert_allclose(fast["lost_motion_arcmin"][tip], exact.lost_motion_arcmin, rtol=1e-3)
+    np.testing.assert_allclose(fast["te_pp_arcsec"][tip], exact.te_pp_arcsec, rtol=1e-6)
+    np.testing.assert_allclose(fast["phi0_rad"][tip], exact.phi0_rad, rtol=1e-4)
+    np.testing.assert_allclose(fast["dphi_rad"][tip], exact.dphi_rad, rtol=1e-4)
