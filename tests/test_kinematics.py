@@ -252,3 +252,50 @@ def test_tip_impacts_are_found_at_any_resolution():
     # (|i/i0 − 1| = 1) or, where the disc then turns back, unbounded.
     assert np.all(results[0].fluctuation_percent >= 100.0 - 1e-3)
     assert np.isinf(results[0].fluctuation_percent[0])
+
+
+def _bench_sample(seed, profile_grade, bore_grade, sample):
+    """A fully per-tooth sample of the Table 1 drive, as a run draws it."""
+    from montecarlo.bench import bench_study
+    from montecarlo.sampling import BLOCK, Distribution, block_generator, draw_block
+
+    study = bench_study(BLOCK)
+    pz, bz = study.zones(profile_grade, bore_grade)
+    generator = block_generator(seed, profile_grade, bore_grade, sample // BLOCK)
+    errors = draw_block(generator, BLOCK, 43, 8, pz, bz, Distribution(), Distribution())
+    return study.drive, errors.profile[sample % BLOCK][None], errors.bore[sample % BLOCK][None]
+
+
+def _dense_play(drive, profile, bore, count):
+    """Lost motion [arcmin] from the exact envelopes on ``count`` angles over the turn."""
+    from montecarlo.kinematics import _output_range
+
+    phi = np.linspace(0.0, 2 * np.pi, count + 1)[None, :]
+    clearance = bore + drive.designed_bore_clearance
+    lag = -phi / drive.z1 + tooth_envelope(drive, phi, profile, +1).rotation
+    lead = -phi / drive.z1 + tooth_envelope(drive, phi, profile, -1).rotation
+    play = _output_range(drive, phi, lag, clearance, +1) - _output_range(drive, phi, lead, clearance, -1)
+    return play.max() * ARCMIN_PER_RAD
+
+
+def test_lost_motion_refines_a_narrow_peak_that_is_not_the_highest_grid_point():
+    # Seed 1, IT7/IT7, sample 2278: the highest grid point's peak is 1.308031 arcmin, a
+    # narrower peak elsewhere reaches 1.308929; refining only the best grid point missed it.
+    drive, profile, bore = _bench_sample(1, 7, 7, 2278)
+    exact = solve(drive, profile, bore).lost_motion_arcmin[0]
+    dense = _dense_play(drive, profile, bore, 100_000)  # a scan: it can only fall short of the peak
+    assert dense <= exact * (1 + 1e-9)
+    assert exact - dense < 2e-5  # 100,000 points: within 1.5e-5 arcmin of a kink peak
+    assert exact > 1.3089
+
+
+def test_transmission_error_is_finite_where_a_tip_contact_appears_at_a_switch():
+    # Seed 5, IT6/IT7, sample 1599: the incoming pin's contact appears at a lobe tip right
+    # at the switch; 8e-14 rad past it round-off (of the compiled contact) said it did not
+    # exist yet, the carrier check accepted an infinite λ (its tolerance scaled with |λ|),
+    # and the peak-to-peak TE read as infinite.
+    drive, profile, bore = _bench_sample(5, 6, 7, 1599)
+    result = solve(drive, profile, bore)
+    assert np.isfinite(result.te_pp_arcsec[0])
+    assert result.fluctuation_percent[0] >= 50  # a tip event
+    assert 10 < result.te_pp_arcsec[0] < 20  # the fast path's 14.37 arcsec
