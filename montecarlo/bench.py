@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tempfile
@@ -237,3 +238,500 @@ def bench_memory(samples: int = 1_000_000) -> dict[str, float]:
         "checkpoints_written_s": written,
         "samples_parquet_mib": size / 2**20,
     }
+
+
+# Whole runs of ``montecarlo run`` as a user starts them: a fresh interpreter per run,
+# start-up, the pool, the run-time exact check, the analysis and the report included.
+
+_RUN_STUDY_NAME = "bench_run"
+_RUN_COMBINATIONS = 4  # profile_grades × bore_grades below
+_RUN_STUDY = """\
+# Benchmark study: the seed paper's Table 1 drive (as studies/csoban2022.toml) at
+# IT6/IT7 profile and bores, a different error on every tooth and every bore.
+[study]
+name = "bench_run"
+title = "Benchmark: Table 1 drive (z1 = 43), profile and bore grades IT6–IT7"
+seed = 21
+samples = 500
+
+[drive]
+z1 = 43
+module_mm = 3.0
+addendum_factor = 0.25
+pin_factor = 1.0
+output_pins = 8
+output_pin_diameter_mm = 20.0
+bolt_circle_diameter_mm = 80.0
+bore_diameter_mm = 22.25
+
+[tolerances]
+profile_grades = [6, 7]
+bore_grades = [6, 7]
+
+[limits]
+fluctuation_percent = 5.0
+lost_motion_arcmin = 3.0
+target_yield = 0.9
+"""
+
+_WARM_UP_SAMPLES = 20  # per combination: the run-time check solves at least 20 samples anyway
+_PROVENANCE_TIMINGS = ("status", "started", "finished", "wall_time_s", "chunks", "chunks_resumed", "workers")
+
+
+def _quiet(message: str) -> None:
+    """A ``say`` that says nothing."""
+
+
+def _tail(text: str, lines: int = 5) -> str:
+    """The last ``lines`` non-empty lines of ``text``."""
+    return "\n".join([line for line in text.splitlines() if line.strip()][-lines:])
+
+
+def write_run_study(folder: Path) -> Path:
+    """Write the benchmark study (``bench_run``: Table 1 drive, IT6–IT7 × IT6–IT7) into ``folder``.
+
+    Returns
+    -------
+    Path
+        The study file.
+    """
+    path = Path(folder) / f"{_RUN_STUDY_NAME}.toml"
+    path.write_text(_RUN_STUDY, encoding="utf-8")
+    return path
+
+
+def _run_command(study: Path, samples: int, workers: int, out: Path, quiet: bool = True) -> list[str]:
+    command = [sys.executable, "-m", "montecarlo", "run", str(study), "--samples", str(samples)]
+    command += ["--workers", str(workers), "--out", str(out)]
+    return command + (["--quiet"] if quiet else [])
+
+
+def _run_provenance(out: Path) -> dict | None:
+    """The timings of ``out/bench_run/provenance.json``, or None where there is none."""
+    try:
+        provenance = json.loads((out / _RUN_STUDY_NAME / "provenance.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    timings = {key: provenance[key] for key in _PROVENANCE_TIMINGS if key in provenance}
+    if "solver_check" in provenance:
+        timings["solver_check"] = provenance["solver_check"]
+    return timings
+
+
+def _folder_mib(folder: Path) -> float:
+    """Size of the files under ``folder`` [MiB] (0 where it does not exist)."""
+    total = 0
+    for path in Path(folder).rglob("*"):
+        try:
+            if path.is_file():
+                total += path.stat().st_size
+        except OSError:
+            pass
+    return total / 2**20
+
+
+def bench_run_throughput(small: int = 2000, large: int = 20_000, workers: int = 2, say=print) -> dict:
+    """Marginal throughput of a whole ``montecarlo run`` [samples/s].
+
+    Writes the benchmark study (the Table 1 drive, profile and bore grades IT6–IT7, four
+    combinations, a different error on every tooth and bore, seed 21) into a temporary
+    folder and runs ``python -m montecarlo run STUDY --samples N --workers W --quiet`` in a
+    fresh interpreter for ``N = small`` and ``N = large``. The difference of the two wall
+    times removes what a run costs whatever its size (start-up, the pool, kernels, the
+    analysis, the worst-case search and the report), so
+    ``marginal_samples_per_s = 4·(large − small) / (wall_large − wall_small)`` is what one
+    more sample costs, the run-time exact check included. A run of 20 samples per
+    combination goes first (``warm_up``): the first of a series of runs is slower by
+    several seconds (numba's kernels compiled again after a change to their module, or
+    loaded, files read afresh), which would otherwise shrink the difference.
+
+    Parameters
+    ----------
+    small, large
+        Samples per grade combination of the two runs (``large > small``).
+    workers
+        ``--workers`` of both runs.
+    say
+        Progress callback (one line before and after each run), or None.
+
+    Returns
+    -------
+    dict
+        ``combinations``, ``workers``; per run (``warm_up``, ``small`` and ``large``):
+        ``samples`` (all combinations), ``wall_s``, ``samples_per_s``, ``exit_code``,
+        ``answer`` (the last line of stdout), ``stderr_tail`` (where the run failed) and
+        ``provenance`` (its timings and solver check, or None); ``marginal_samples_per_s``
+        and the same from the runs' own ``wall_time_s`` (``marginal_run_samples_per_s``,
+        start-up and report left out), None unless both runs completed and the large one
+        took longer.
+    """
+    say = say or _quiet
+    result: dict = {"combinations": _RUN_COMBINATIONS, "workers": workers}
+    with tempfile.TemporaryDirectory(prefix="montecarlo-bench-") as folder:
+        study = write_run_study(Path(folder))
+        for label, per_combination in (("warm_up", _WARM_UP_SAMPLES), ("small", small), ("large", large)):
+            out = Path(folder) / f"out_{label}"
+            samples = _RUN_COMBINATIONS * per_combination
+            say(f"run throughput: {label} run, {samples:,} samples, {workers} workers ...")
+            start = time.perf_counter()
+            done = subprocess.run(
+                _run_command(study, per_combination, workers, out), capture_output=True, text=True, cwd=folder
+            )
+            wall = time.perf_counter() - start
+            run = {
+                "samples_per_combination": per_combination,
+                "samples": samples,
+                "wall_s": wall,
+                "samples_per_s": samples / wall,
+                "exit_code": done.returncode,
+                "answer": _tail(done.stdout, 1),
+                "stderr_tail": _tail(done.stderr) if done.returncode else "",
+                "provenance": _run_provenance(out),
+            }
+            result[label] = run
+            say(f"run throughput: {label} run, exit {done.returncode}, {wall:.1f} s")
+    small_run, large_run = result["small"], result["large"]
+    ok = small_run["exit_code"] == 0 and large_run["exit_code"] == 0
+    extra = _RUN_COMBINATIONS * (large - small)
+    gap = large_run["wall_s"] - small_run["wall_s"]
+    result["marginal_samples_per_s"] = extra / gap if ok and gap > 0 else None
+    inner = [(r["provenance"] or {}).get("wall_time_s") for r in (small_run, large_run)]
+    ok_inner = ok and None not in inner and inner[1] > inner[0]
+    result["marginal_run_samples_per_s"] = extra / (inner[1] - inner[0]) if ok_inner else None
+    return result
+
+
+def _failure(run: dict) -> str:
+    tail = run.get("stderr_tail", "").splitlines()
+    return f"exit {run['exit_code']}" + (f" ({tail[-1]})" if tail else "")
+
+
+def format_run_throughput(result: dict) -> str:
+    """One line (two where a run failed) for :func:`bench_run_throughput`."""
+    small, large = result["small"], result["large"]
+    marginal = result["marginal_samples_per_s"]
+    inner = result["marginal_run_samples_per_s"]
+    head = (
+        f"whole run, {result['combinations']} combinations, {result['workers']} workers: "
+        f"{small['samples']:,} samples in {small['wall_s']:.1f} s ({small['samples_per_s']:,.0f}/s), "
+        f"{large['samples']:,} in {large['wall_s']:.1f} s ({large['samples_per_s']:,.0f}/s); "
+    )
+    if marginal is None:
+        failed = [f"{label} run {_failure(r)}" for label, r in (("small", small), ("large", large)) if r["exit_code"]]
+        why = "; ".join(failed) or "the large run was not slower than the small one: larger sizes needed"
+        return head + "marginal not measured (target ≥ 10,000 samples/s)\n  " + why
+    within = f", {inner:,.0f} within the runs" if inner is not None else ""
+    verdict = "met" if marginal >= 10_000 else "not met"
+    return head + f"marginal {marginal:,.0f} samples/s{within} (target ≥ 10,000: {verdict})"
+
+
+def _children(pid: int) -> list[int] | None:
+    """Child pids from ``/proc/PID/task/*/children``, or None where the kernel has no such file."""
+    found, seen = [], False
+    for path in Path(f"/proc/{pid}/task").glob("*/children"):
+        try:
+            found += [int(word) for word in path.read_text().split()]
+            seen = True
+        except (OSError, ValueError):
+            pass
+    return found if seen else None
+
+
+def _parents() -> dict[int, list[int]]:
+    """Every process's children, from the parent pid in ``/proc/*/stat``."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue  # gone meanwhile
+        # The command name (field 2) is in parentheses and may itself hold spaces or ')'.
+        parent = int(stat[stat.rindex(")") + 2 :].split()[1])
+        children.setdefault(parent, []).append(int(entry.name))
+    return children
+
+
+def process_tree(root: int) -> list[int]:
+    """``root`` and all its living descendants."""
+    table = None
+    tree, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        tree.append(pid)
+        found = _children(pid) if table is None else None
+        if found is None:
+            table = table if table is not None else _parents()
+            found = table.get(pid, [])
+        todo += found
+    return tree
+
+
+def rss_kib(pid: int) -> int:
+    """Resident memory of one process [KiB] (``VmRSS``; 0 for a gone or zombie process)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def pss_kib(pid: int) -> int:
+    """Proportional resident memory of one process [KiB] (``Pss`` of ``smaps_rollup``: each
+    shared page divided among the processes sharing it; 0 where unreadable)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii", errors="replace") as rollup:
+            for line in rollup:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def _command_line(pid: int) -> str:
+    """The first 80 characters of a process's command line ("?" where it is gone)."""
+    try:
+        words = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return "?"
+    return " ".join(w.decode(errors="replace") for w in words if w)[:80]
+
+
+def bench_million(samples_per_combination: int = 250_000, workers: int = 2, say=print) -> dict:
+    """Wall time and peak memory of a 10^6-sample ``montecarlo run``.
+
+    The benchmark study of :func:`bench_run_throughput` (four combinations) with
+    ``--samples samples_per_combination`` in a fresh interpreter. A thread reads every
+    0.2 s the ``VmRSS`` of the run's process and of all its descendants (workers, the
+    pool's helpers) and keeps the peak of the sum. The sum counts pages shared between
+    processes (libraries, pages inherited at ``fork``) once per process, so it is an
+    upper bound of the memory in use; the peak sum of ``Pss`` (each shared page divided
+    among its processes) is measured beside it.
+
+    Parameters
+    ----------
+    samples_per_combination
+        ``--samples`` of the run (250,000: 10^6 samples in all).
+    workers
+        ``--workers`` of the run.
+    say
+        Progress callback: the run's own progress lines, at most one every 30 s, with the
+        tree's memory at that moment; or None.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``workers``, ``wall_s``, ``exit_code``, ``answer`` (last line of
+        stdout), ``stderr_tail`` (where the run failed), ``peak_tree_rss_mib``,
+        ``peak_rss_by_process`` (each process's RSS at that peak [MiB], its command line),
+        ``peak_tree_pss_mib``, ``peak_processes`` (largest tree seen), ``polls``, ``run_folder_mib`` (the run's
+        folder at the end), ``samples_parquet_mib`` and ``provenance`` (the run's timings
+        and solver check, or None).
+    """
+    import threading
+    from collections import deque
+
+    say = say or _quiet
+    samples = _RUN_COMBINATIONS * samples_per_combination
+    peak = {"kib": 0, "pss_kib": 0, "processes": 0, "polls": 0, "now_kib": 0, "by_process": []}
+    stderr_lines: deque[str] = deque(maxlen=200)
+    stdout_lines: deque[str] = deque(maxlen=20)
+    with tempfile.TemporaryDirectory(prefix="montecarlo-bench-") as folder:
+        study = write_run_study(Path(folder))
+        out = Path(folder) / "out"
+        say(f"10^6 run: {samples:,} samples, {workers} workers ...")
+        stop = threading.Event()
+        start = time.perf_counter()
+        child = subprocess.Popen(
+            _run_command(study, samples_per_combination, workers, out, quiet=False),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=folder,
+        )
+
+        def poll() -> None:
+            while True:
+                tree = process_tree(child.pid)
+                each = [(pid, rss_kib(pid)) for pid in tree]
+                total = sum(kib for _, kib in each)
+                peak["now_kib"] = total
+                if total > peak["kib"]:
+                    peak["kib"] = total
+                    peak["by_process"] = [
+                        {"pid": pid, "rss_mib": kib / 1024, "command": _command_line(pid)} for pid, kib in each
+                    ]
+                peak["pss_kib"] = max(peak["pss_kib"], sum(pss_kib(pid) for pid in tree))
+                peak["processes"] = max(peak["processes"], len(tree))
+                peak["polls"] += 1
+                if stop.wait(0.2):
+                    return
+
+        def relay() -> None:
+            last = -30.0
+            for line in child.stderr:
+                stderr_lines.append(line.rstrip("\n"))
+                if time.perf_counter() - last >= 30.0:
+                    last = time.perf_counter()
+                    say(f"10^6 run, {last - start:,.0f} s, tree {peak['now_kib'] / 1024:,.0f} MiB: {line.strip()}")
+
+        def read_stdout() -> None:
+            for line in child.stdout:
+                stdout_lines.append(line.rstrip("\n"))
+
+        threads = [threading.Thread(target=f, daemon=True) for f in (poll, relay, read_stdout)]
+        for thread in threads:
+            thread.start()
+        code = child.wait()
+        wall = time.perf_counter() - start
+        stop.set()
+        for thread in threads:
+            thread.join()
+        run_folder = out / _RUN_STUDY_NAME
+        parquet = run_folder / "samples.parquet"
+        result = {
+            "samples": samples,
+            "workers": workers,
+            "wall_s": wall,
+            "exit_code": code,
+            "answer": _tail("\n".join(stdout_lines), 1),
+            "stderr_tail": _tail("\n".join(stderr_lines)) if code else "",
+            "peak_tree_rss_mib": peak["kib"] / 1024,
+            "peak_rss_by_process": peak["by_process"],
+            "peak_tree_pss_mib": peak["pss_kib"] / 1024,
+            "peak_processes": peak["processes"],
+            "polls": peak["polls"],
+            "run_folder_mib": _folder_mib(run_folder),
+            "samples_parquet_mib": parquet.stat().st_size / 2**20 if parquet.exists() else None,
+            "provenance": _run_provenance(out),
+        }
+    say(f"10^6 run: exit {code}, {wall:,.0f} s")
+    return result
+
+
+def format_million(result: dict) -> str:
+    """One line (two where the run failed) for :func:`bench_million`."""
+    done = result["exit_code"] == 0
+    memory = result["peak_tree_rss_mib"]
+    verdict = "met" if done and memory < 2048 else "not met"
+    line = (
+        f"{result['samples']:,}-sample run, {result['workers']} workers: "
+        f"{'completed' if done else _failure(result)} in {result['wall_s']:,.0f} s, "
+        f"peak memory of the process tree {memory:,.0f} MiB RSS ({result['peak_tree_pss_mib']:,.0f} MiB PSS, "
+        f"{result['peak_processes']} processes), "
+        f"run folder {result['run_folder_mib']:,.0f} MiB (target: completes, under 2 GiB: {verdict})"
+    )
+    return line if done else line + "\n  " + result["stderr_tail"].replace("\n", "\n  ")
+
+
+def _quick_start_command(readme: Path) -> str | None:
+    """The first line of the ``bash`` block after the ``## Quick start`` heading."""
+    lines = readme.read_text(encoding="utf-8").splitlines()
+    try:
+        heading = next(i for i, line in enumerate(lines) if line.strip() == "## Quick start")
+    except StopIteration:
+        return None
+    for i in range(heading + 1, len(lines)):
+        if lines[i].startswith("## "):
+            return None
+        if lines[i].strip() == "```bash":
+            first = next((line for line in lines[i + 1 :] if line.strip()), "```")
+            return None if first.strip().startswith("```") else first.strip()
+    return None
+
+
+def _clean_environment() -> dict[str, str]:
+    """This environment without the virtualenv it runs in, as in a fresh shell."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME")}
+    if sys.prefix != sys.base_prefix:  # leave this venv's bin out of PATH, as before `activate`
+        own = Path(sys.prefix, "bin").resolve()
+        path = [p for p in env.get("PATH", "").split(os.pathsep) if p and Path(p).resolve() != own]
+        env["PATH"] = os.pathsep.join(path)
+    return env
+
+
+def bench_quickstart(say=print) -> dict:
+    """The README's Quick start main job from a fresh clone, install included [s].
+
+    Clones this checkout (``git clone --quiet``, so its last commit, not uncommitted
+    changes) into a temporary folder and runs there, with ``bash -c`` and without this
+    process's virtualenv, the first line of the ``bash`` block under ``## Quick start``
+    of the clone's README (the venv, ``pip install .``, the numba kernels' first
+    compilation and ``montecarlo run studies/csoban2022.toml --workers 2``), timed as a
+    whole.
+
+    Parameters
+    ----------
+    say
+        Progress callback (one line before and after), or None.
+
+    Returns
+    -------
+    dict
+        ``command``, ``wall_s``, ``exit_code``, ``answer`` (the last line of stdout),
+        ``stderr_tail`` (where it failed), ``report_html`` (whether
+        ``reports/csoban2022/report.html`` was written in the clone) and ``clone_s``;
+        or ``{"error": ...}`` where this is not a git checkout or its README has no
+        Quick start command.
+    """
+    say = say or _quiet
+    try:
+        root = subprocess.run(
+            ["git", "rev-parse", "--show-toplevel"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError) as error:
+        return {"error": f"not a git checkout ({Path(__file__).resolve().parent}): {error}"}
+    with tempfile.TemporaryDirectory(prefix="montecarlo-quickstart-") as folder:
+        clone = Path(folder) / "montecarlo"
+        start = time.perf_counter()
+        cloned = subprocess.run(["git", "clone", "--quiet", root, str(clone)], capture_output=True, text=True)
+        clone_s = time.perf_counter() - start
+        if cloned.returncode:
+            return {"error": f"git clone {root} failed: {_tail(cloned.stderr, 1)}"}
+        command = _quick_start_command(clone / "README.md")
+        if command is None:
+            return {"error": f"{clone / 'README.md'}: no command in a ```bash block under '## Quick start'"}
+        say(f"quick start in a fresh clone: {command} ...")
+        report = clone / "reports" / "csoban2022" / "report.html"
+        start = time.perf_counter()
+        done = subprocess.run(
+            ["bash", "-c", command], cwd=clone, env=_clean_environment(), capture_output=True, text=True
+        )
+        wall = time.perf_counter() - start
+        result = {
+            "command": command,
+            "wall_s": wall,
+            "exit_code": done.returncode,
+            "answer": _tail(done.stdout, 1),
+            "stderr_tail": _tail(done.stderr) if done.returncode else "",
+            "report_html": report.is_file(),
+            "clone_s": clone_s,
+        }
+    say(f"quick start: exit {done.returncode}, {wall:.0f} s")
+    return result
+
+
+def format_quickstart(result: dict) -> str:
+    """One line (two where it failed) for :func:`bench_quickstart`."""
+    if "error" in result:
+        return f"quick start from a fresh clone: not measured: {result['error']}"
+    done = result["exit_code"] == 0 and result["report_html"]
+    verdict = "met" if done and result["wall_s"] < 90 else "not met"
+    line = (
+        f"quick start from a fresh clone, install included: {result['wall_s']:.0f} s, "
+        f"{'exit 0' if result['exit_code'] == 0 else _failure(result)}, "
+        f"report.html {'written' if result['report_html'] else 'missing'} (target < 90 s: {verdict}); "
+        f"answer: {result['answer'] or '(none)'}"
+    )
+    return line if result["exit_code"] == 0 else line + "\n  " + result["stderr_tail"].replace("\n", "\n  ")

@@ -94,6 +94,13 @@ def _parser() -> argparse.ArgumentParser:
         "--scheduler", metavar="ADDRESS", help="run the chunks on the Dask cluster at ADDRESS (tcp://host:8786)"
     )
     run.add_argument("--chunk-samples", type=_count, default=2500, help="samples per checkpoint (default 2500)")
+    run.add_argument(
+        "--solver",
+        choices=("fast", "exact"),
+        default="fast",
+        help="fast: the compiled fast path, audited against the exact solver (default); exact: every sample "
+        "through the exact solver (about 30 samples/s)",
+    )
     run.add_argument("--force", action="store_true", help="run again over a complete run")
     run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
     run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
@@ -202,6 +209,7 @@ def _run(args: argparse.Namespace) -> int:
         result = run_study(
             study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
             chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
+            solver=args.solver,
         )  # fmt: skip
         chosen = result.summary.get("recommended")
         if chosen:
@@ -369,7 +377,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    from .errors import InputError
+    from .errors import AuditStopped, InputError
 
     args = _parser().parse_args(argv)
     handlers = {
@@ -388,6 +396,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("montecarlo: interrupted", file=sys.stderr)
         return 130
+    except AuditStopped as error:  # the fast path is wrong for this study: say what to do
+        print(f"montecarlo: {error}", file=sys.stderr)
+        return EXIT_INTERNAL
     except Exception as error:  # a bug or a solver failure: say so, keep it short
         print(f"montecarlo: internal error: {type(error).__name__}: {error}", file=sys.stderr)
         return EXIT_INTERNAL

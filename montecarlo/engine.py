@@ -1,11 +1,11 @@
-"""The Monte Carlo engine: chunks of samples through the fast solver, checked, summarised.
+"""The Monte Carlo engine: chunks of samples through the fast solver, summarised.
 
 A chunk is a whole number of random-number blocks (:data:`montecarlo.sampling.BLOCK`) of
 one grade combination. Its samples are solved by the tabulated fast path
-(:class:`montecarlo.perturbation.PerturbationSolver`); a few of them, drawn from the
-chunk's own generator, are solved again by the exact solver and the largest relative
-difference is kept. Everything a chunk returns depends only on the study, the seed and
-the chunk's blocks, so results do not depend on chunk size, order or workers.
+(:class:`montecarlo.perturbation.PerturbationSolver`). Everything a chunk returns depends
+only on the study, the seed and the chunk's blocks, so results do not depend on chunk
+size, order or workers. The fast path is audited against the exact solver once every
+chunk is done (:mod:`montecarlo.audit`).
 """
 
 from __future__ import annotations
@@ -23,14 +23,7 @@ from .sampling import BLOCK, block_generator, draw_block
 from .study import Study
 
 METRICS = ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_rad", "dphi_rad")
-CHECK_LIMITS = {"fluctuation_percent": 0.005, "lost_motion_arcmin": 0.001}  # relative, issue 3
-CHECK_SHARE = 0.005  # at least this share of the samples, and at least CHECK_MINIMUM per run
-CHECK_MINIMUM = 20
 SOLVE_BATCH = 5000  # samples through the fast solver at once (its output is 56 bytes a sample)
-
-
-class CheckError(RuntimeError):
-    """The fast path disagreed with the exact solver beyond its stated accuracy."""
 
 
 @dataclass(frozen=True)
@@ -62,21 +55,14 @@ def plan(study: Study, chunk_samples: int = 5 * BLOCK) -> list[Chunk]:
     return chunks
 
 
-def checks_per_chunk(study: Study, chunk: Chunk) -> int:
-    """Samples of this chunk re-solved exactly: its share of max(20, 0.5 %) of the run."""
-    total = study.samples * len(study.profile_grades) * len(study.bore_grades)
-    wanted = max(CHECK_MINIMUM, math.ceil(CHECK_SHARE * total))
-    return min(chunk.samples, max(1, math.ceil(wanted * chunk.samples / total)))
-
-
 def fast_solver(study: Study) -> PerturbationSolver:
     """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
     bore = max(study.zones(pg, bg)[1] for pg in study.profile_grades for bg in study.bore_grades)
     return PerturbationSolver(study.drive, study.profile_limit, bore_limit=bore)
 
 
-def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[pd.DataFrame, dict]:
-    """Sample, solve and check one chunk.
+def run_chunk(study: Study, solver: PerturbationSolver | None, chunk: Chunk) -> tuple[pd.DataFrame, dict]:
+    """Sample and solve one chunk: by the fast solver, or by the exact solver (``None``).
 
     Returns
     -------
@@ -85,8 +71,11 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
         sampled ``profile_error_mm`` (z1 values, lobe order) and ``bore_error_mm`` (one
         per bore, bore order), the metrics, ``exact`` (solved by the exact solver) and
         ``passed``.
-    check : dict
-        Samples re-solved and the largest relative difference per checked metric.
+    info : dict
+        ``fallback``: samples the fast solver handed to the exact solver.
+
+    The run-time audit of the fast path against the exact solver is a stage of its own,
+    after every chunk (:mod:`montecarlo.audit`): what it audits depends on all samples.
     """
     drive = study.drive
     profile_zone, bore_zone = study.zones(chunk.profile_grade, chunk.bore_grade)
@@ -106,34 +95,12 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
     sample = np.concatenate(ids)[: chunk.samples]
 
     designed = drive.designed_bore_clearance
-    result = _solve_in_batches(solver, profile, clearance + designed if bores else None)
-
-    # The run-time check: a few samples again through the exact solver.
-    check_generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, 10**9 + chunk.first)
-    count = checks_per_chunk(study, chunk)
-    rows = np.sort(check_generator.choice(chunk.samples, size=count, replace=False))
-    exact = solve(drive, profile[rows], clearance[rows] if bores else None)
-    check = {"samples": int(count)}
-    for name, limit in CHECK_LIMITS.items():
-        fast, reference = result[name][rows], getattr(exact, name)
-        both = np.isfinite(fast) & np.isfinite(reference)
-        agree = np.array_equal(np.isinf(fast), np.isinf(reference))
-        # Relative; an absolute difference below 1e-4 (% of ratio, or arcmin) counts as
-        # agreement: near zero error both figures are round-off, far below any limit.
-        gap = np.abs(fast[both] - reference[both])
-        relative = np.where(gap < 1e-4, 0.0, gap / np.maximum(np.abs(reference[both]), 1e-300))
-        difference = float(np.max(relative, initial=0.0))
-        if not agree:
-            difference = math.inf
-        check[name] = difference
-        if bores == 0 and name == "lost_motion_arcmin":
-            continue
-        if difference > limit:
-            raise CheckError(
-                f"fast path off by {100 * difference:.3g} % in {name} (limit {100 * limit:g} %) for "
-                f"IT{chunk.profile_grade}/IT{chunk.bore_grade}, samples {sample[rows].tolist()[:5]}"
-            )
-
+    if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
+        exact = solve(drive, profile, clearance if bores else None)
+        result = {name: getattr(exact, name) for name in METRICS}
+        result["exact"] = np.ones(chunk.samples, bool)
+    else:
+        result = _solve_in_batches(solver, profile, clearance + designed if bores else None)
     frame = pd.DataFrame(
         {
             "sample": sample,
@@ -146,7 +113,7 @@ def run_chunk(study: Study, solver: PerturbationSolver, chunk: Chunk) -> tuple[p
         }
     )
     frame["passed"] = passes(study, frame)
-    return frame, check
+    return frame, {"fallback": int(np.count_nonzero(result["exact"]))}
 
 
 def _solve_in_batches(solver: PerturbationSolver, profile: np.ndarray, clearance: np.ndarray | None) -> dict:
@@ -186,6 +153,8 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
             "cost": study.cost(int(pg), int(bg)),
             "exact_share": float(group["exact"].mean()),
         }
+        if "audited" in group:  # the run-time audit (montecarlo.audit)
+            cell.update(audited=int(group["audited"].sum()), corrected=int(group["corrected"].sum()))
         if study.sampling == "sobol":  # the replicates' interval replaces Wilson's, which is kept
             cell.update(yield_wilson_low=cell["yield_ci_low"], yield_wilson_high=cell["yield_ci_high"])
             cell.update(_replicate_interval(group, alpha))

@@ -3,3 +3,8 @@
 
 class InputError(ValueError):
     """Bad input: a study file, a case table, a CLI option, an impossible drive, or a run refused."""
+
+
+class AuditStopped(RuntimeError):
+    """The fast path disagrees with the exact solver systematically (:mod:`montecarlo.audit`);
+    the message says what to do. The run's finished work stays on disk. Exit code 3."""

@@ -60,10 +60,20 @@ def _pct(value, digits: int = 1) -> str:
     return f"{100 * value:.{digits}f} %"
 
 
+def _relative_percent(value) -> str:
+    """A relative difference as a percentage, two significant digits; "∞" for unbounded."""
+    if value is None:
+        return "–"
+    if isinstance(value, str) or math.isinf(value):
+        return "∞"
+    return f"{100 * value:.2g} %"
+
+
 def _environment() -> jinja2.Environment:
     env = jinja2.Environment(loader=jinja2.FunctionLoader(_template), autoescape=True, undefined=jinja2.StrictUndefined)
     env.filters["num"] = _num
     env.filters["pct"] = _pct
+    env.filters["relpct"] = _relative_percent
     env.filters["um"] = lambda mm: "–" if mm is None else _micrometres(mm)
     return env
 

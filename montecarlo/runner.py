@@ -4,11 +4,12 @@ A run of study ``name`` lives in ``<out>/<name>/``::
 
     study.toml          copy of the study file
     chunks/*.parquet    one checkpoint per chunk, written atomically (temporary, rename)
+    chunks/audit/*.parquet  the audited samples of each combination, fast and exact figures
     samples.parquet     every sample (errors and metrics)
     results.parquet     one row per grade combination
     curves.parquet      ratio and TE curves of the worst sample and the uniform worst case
     summary.json        the answer (see :func:`summary`)
-    provenance.json     version, git commit, seed, study hash, timings, solver check
+    provenance.json     version, git commit, seed, study hash, timings, the audit
     report.html, report.pdf
 
 A run killed at any point resumes from its checkpoints with the same command and ends
@@ -18,6 +19,7 @@ it; a complete run is not overwritten without ``force``.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -33,11 +35,12 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from . import __version__
+from . import __version__, audit
 from .analysis import analyse_run, ratio_curves, worst_case_search
-from .engine import Chunk, fast_solver, plan, recommend, run_chunk, summarise
+from .engine import METRICS, Chunk, fast_solver, passes, plan, recommend, run_chunk, summarise
 from .errors import InputError
 from .study import Study
 
@@ -183,28 +186,31 @@ def _solver_of(study: Study):
     return _WORKER_SOLVER[key]
 
 
-def _solve_chunk(study: Study, chunk: Chunk, parallel: bool = False):
+def _solve_chunk(study: Study, chunk: Chunk, parallel: bool = False, exact: bool = False):
     """One chunk with this process's fast solver: across its threads (``parallel``, for the
     serial path), or in one thread in a worker process (pool or Dask), where the workers
-    are the parallelism."""
+    are the parallelism. ``exact``: every sample through the exact solver instead."""
+    if exact:
+        return run_chunk(study, None, chunk)
     solver = _solver_of(study)
     solver.parallel = parallel
     return run_chunk(study, solver, chunk)
 
 
 @contextmanager
-def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[str], None]):
+def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[str], None], exact: bool = False):
     """Yields ``compute(chunks, on_result)``: the chunks solved here, in a pool or on Dask.
 
     A remote scheduler is reached before anything is written, so an unreachable one
     leaves the run folder as it was; a local pool or cluster starts only when there is
     work for it.
     """
+    task = functools.partial(_solve_chunk, exact=exact)
     if scheduler is not None:
         from .cluster import client, run_chunks
 
         with client(scheduler, say=say) as c:
-            yield lambda chunks, on_result: run_chunks(c, _solve_chunk, study, chunks, on_result)
+            yield lambda chunks, on_result: run_chunks(c, task, study, chunks, on_result)
         return
 
     def compute(chunks: list[Chunk], on_result) -> None:
@@ -215,14 +221,14 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                 from .cluster import client, run_chunks
 
                 with client(None, workers, say=say) as c:
-                    run_chunks(c, _solve_chunk, study, chunks, on_result)
+                    run_chunks(c, task, study, chunks, on_result)
                 return
             # At most two chunks per worker in flight, taken in plan order: memory stays
             # bounded by the chunk size however many samples the study has.
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 pending: deque = deque()
                 for chunk in chunks:
-                    pending.append((chunk, pool.submit(_solve_chunk, study, chunk)))
+                    pending.append((chunk, pool.submit(task, study, chunk)))
                     if len(pending) >= 2 * workers:
                         done, future = pending.popleft()
                         on_result(done, future.result())
@@ -231,7 +237,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                     on_result(done, future.result())
             return
         for chunk in chunks:
-            on_result(chunk, _solve_chunk(study, chunk, parallel=True))
+            on_result(chunk, task(study, chunk, parallel=True))
 
     yield compute
 
@@ -247,12 +253,15 @@ def run_study(
     progress: Callable[[str], None] | None = None,
     report: Callable[[Path], None] | None = None,
     scheduler: str | None = None,
+    solver: str = "fast",
 ) -> RunResult:
     """Run (or resume) a study into ``out/<name>/``.
 
     Chunks run in this process (``workers=1``), in a local pool of ``workers`` processes
     (a local Dask cluster where Dask is installed), or on the Dask cluster at
-    ``scheduler``; the numbers are the same in every case.
+    ``scheduler``; the numbers are the same in every case. ``solver``: ``"fast"`` (the
+    fast path, audited against the exact solver, :mod:`montecarlo.audit`) or ``"exact"``
+    (every sample through the exact solver).
 
     Raises
     ------
@@ -262,7 +271,8 @@ def run_study(
     """
     folder = out / study.name
     say = progress or (lambda message: None)
-    with _executor(study, workers, scheduler, say) as compute, Lock(folder / ".lock"):
+    exact = solver == "exact"
+    with _executor(study, workers, scheduler, say, exact) as compute, Lock(folder / ".lock"):
         if is_complete(folder):
             previous = json.loads((folder / "provenance.json").read_text())
             if if_changed and previous.get("inputs") == inputs_digest(study):
@@ -272,7 +282,10 @@ def run_study(
                 raise RunRefused(f"{folder}: holds a complete run of this study; use --force to run it again")
         checkpoints = folder / "chunks"
         stamp = folder / "run.json"
-        identity = {"inputs": inputs_digest(study), "study": study.digest, "seed": study.seed, "samples": study.samples}
+        identity = {
+            "inputs": inputs_digest(study), "study": study.digest, "seed": study.seed, "samples": study.samples,
+            "solver": solver,
+        }  # fmt: skip
         if checkpoints.exists():
             try:
                 previous = json.loads(stamp.read_text())
@@ -291,15 +304,9 @@ def run_study(
         done_before = len(chunks) - len(todo)
         if done_before:
             say(f"{study.name}: resuming, {done_before} of {len(chunks)} chunks already done")
-        checks: dict[str, dict] = {}
-        for path in checkpoints.glob("*.check.json"):
-            checks[path.name.removesuffix(".check.json")] = json.loads(path.read_text())
 
-        def store(chunk: Chunk, frame: pd.DataFrame, check: dict) -> None:
-            # The check first: a chunk counts as done once its samples are there.
-            write_text(checkpoints / f"{chunk.key}.check.json", json.dumps(check))
-            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)
-            checks[chunk.key] = check
+        def store(chunk: Chunk, frame: pd.DataFrame, info: dict) -> None:
+            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)  # a chunk is done once this exists
 
         total = sum(c.samples for c in chunks)
         done = sum(c.samples for c in chunks if c not in todo)
@@ -329,10 +336,19 @@ def run_study(
             tick(chunk)
 
         compute(todo, finished)
+        chunks_done = time.time()
 
-        # One chunk at a time into samples.parquet; only the metrics stay in memory.
         ordered = sorted(chunks, key=lambda c: (c.profile_grade, c.bore_grade, c.first))
-        samples = _gather(checkpoints, ordered, folder / "samples.parquet")
+        if exact:
+            audited, fixes = {"solver": "exact", "samples": 0}, None
+        else:
+            compared = _audit(study, checkpoints, ordered, say)
+            audited = {"solver": "fast", **audit.verdict(study, compared, str(folder))}
+            fixes = audit.corrections(compared)
+            say(_audit_line(study, audited))
+        audit_done = time.time()
+        # One chunk at a time into samples.parquet; only the metrics stay in memory.
+        samples = _gather(checkpoints, ordered, folder / "samples.parquet", study, fixes)
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
         decisions = _decide(study, cells, samples, chosen, checkpoints, ordered, folder, say)
@@ -340,10 +356,6 @@ def run_study(
         write_parquet(folder / "results.parquet", pd.DataFrame(cells))
         write_text(folder / "summary.json", json.dumps(result, indent=2, allow_nan=False, default=_json_default))
         finished = time.time()
-        discrepancy = {
-            name: max((c.get(name, 0.0) for c in checks.values()), default=0.0)
-            for name in ("fluctuation_percent", "lost_motion_arcmin")
-        }
         provenance = {
             "status": "complete",
             "package_version": __version__,
@@ -358,13 +370,16 @@ def run_study(
             "started": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),
             "finished": datetime.fromtimestamp(finished, UTC).isoformat(timespec="seconds"),
             "wall_time_s": round(finished - started, 2),
+            "stage_s": {
+                "chunks": round(chunks_done - started, 2),
+                "audit": round(audit_done - chunks_done, 2),
+                "analysis": round(finished - audit_done, 2),
+            },
             "chunks": len(chunks),
             "chunks_resumed": done_before,
             "workers": workers,
-            "solver_check": {
-                "samples": sum(c.get("samples", 0) for c in checks.values()),
-                "largest_relative_difference": discrepancy,
-            },
+            "fallback_samples": int(samples["exact"].sum()) if not exact else 0,
+            "audit": _json_safe(audited),
         }
         # The report reads provenance.json; the run counts as complete only once it exists.
         if report is not None:
@@ -396,21 +411,116 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
     return decisions
 
 
-def _gather(checkpoints: Path, chunks: list[Chunk], target: Path) -> pd.DataFrame:
-    """Write the chunks' samples into ``target`` in order, one chunk in memory at a time.
+def _read(checkpoints: Path, chunks: list[Chunk], columns: list[str]) -> pd.DataFrame:
+    """Some columns of every chunk's samples, in the chunks' order."""
+    return pd.concat(
+        [pd.read_parquet(checkpoints / f"{c.key}.parquet", columns=columns) for c in chunks], ignore_index=True
+    )
+
+
+def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[str], None]) -> pd.DataFrame:
+    """Select the samples to audit from every sample's fast figures, solve them exactly
+    (each combination's once: ``chunks/audit/IT<p>-IT<b>.parquet``, kept for a resume) and
+    compare (:func:`montecarlo.audit.compare`)."""
+    from .sampling import BLOCK
+
+    fast = _read(checkpoints, chunks, [*audit.KEY, *audit.COMPARED])
+    selection = audit.select(study, fast)
+    del fast
+    bores = study.drive.output is not None
+    parts, solved, clock = [], 0, time.time()
+    say(f"{study.name}: auditing {len(selection):,} samples against the exact solver")
+    for (pg, bg), chosen in selection.groupby(["profile_grade", "bore_grade"], sort=True):
+        chosen = chosen.reset_index(drop=True)
+        path = checkpoints / "audit" / f"IT{pg}-IT{bg}.parquet"
+        if path.exists():
+            done = pd.read_parquet(path)
+            if done[[*audit.KEY, "reason"]].equals(chosen):
+                parts.append(done)
+                continue
+        ids = set(chosen["sample"].tolist())
+        rows = []
+        for chunk in chunks:
+            if (chunk.profile_grade, chunk.bore_grade) != (pg, bg):
+                continue
+            span = range(chunk.first * BLOCK, chunk.first * BLOCK + chunk.samples)
+            if not ids.intersection(span):
+                continue
+            frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *ERRORS, *audit.COMPARED])
+            rows.append(frame[frame["sample"].isin(ids)])
+        found = pd.concat(rows, ignore_index=True).sort_values("sample", ignore_index=True)
+        profile = np.stack(found["profile_error_mm"].to_numpy())
+        bore = np.stack(found["bore_error_mm"].to_numpy()) if bores else None
+        exact = audit.solve_exactly(study, profile, bore)
+        done = chosen.assign(
+            **{m: found[m].to_numpy() for m in audit.COMPARED}, **{f"exact_{m}": v for m, v in exact.items()}
+        )
+        write_parquet(path, done)
+        parts.append(done)
+        solved += len(done)
+        if time.time() - clock > 10:
+            clock = time.time()
+            say(f"{study.name}: audit: IT{pg}/IT{bg} done, {solved:,} samples solved exactly")
+    compared = audit.compare(pd.concat(parts, ignore_index=True))
+    compared.attrs["near_limit_found"] = selection.attrs["near_limit_found"]
+    return compared
+
+
+def _audit_line(study: Study, record: dict) -> str:
+    largest = record["largest_relative_difference"]
+    parts = ", ".join(
+        f"{name} {'–' if largest[name] is None else f'{100 * largest[name]:.2g} %'}" for name in audit.TOLERANCE
+    )
+    return (
+        f"{study.name}: audit: {record['samples']:,} samples re-solved exactly "
+        f"({', '.join(f'{k} {v}' for k, v in record['reasons'].items())}); {record['disagreements']} disagreed "
+        f"and took the exact figures; largest difference {parts}"
+    )
+
+
+def _gather(
+    checkpoints: Path, chunks: list[Chunk], target: Path, study: Study | None = None, fixes: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """Write the chunks' samples into ``target`` in order, one chunk in memory at a time,
+    with the audit's columns ``audited`` and ``corrected``: the samples in ``fixes``
+    (:func:`montecarlo.audit.corrections`) were audited, and the corrected ones take their
+    exact figures (and their verdict again).
 
     Returns every column but the sampled errors (the per-tooth lists are most of the
     bytes), which is all the summary needs.
     """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     metrics: list[pd.DataFrame] = []
+    by_cell = {} if fixes is None else {key: group for key, group in fixes.groupby(["profile_grade", "bore_grade"])}
+
+    def amend(chunk: Chunk, table: pa.Table) -> pa.Table:
+        sample = table.column("sample").to_numpy()
+        audited, corrected = np.zeros(len(sample), bool), np.zeros(len(sample), bool)
+        cell = by_cell.get((chunk.profile_grade, chunk.bore_grade))
+        if cell is not None:
+            here = cell[(cell["sample"] >= sample[0]) & (cell["sample"] <= sample[-1])]
+            rows = np.searchsorted(sample, here["sample"].to_numpy())
+            audited[rows] = True
+            fix = here["corrected"].to_numpy()
+            corrected[rows[fix]] = True
+            if fix.any():
+                columns = {}
+                for name in METRICS:
+                    values = table.column(name).to_numpy().copy()
+                    values[rows[fix]] = here[name].to_numpy()[fix]
+                    columns[name] = values
+                    table = table.set_column(table.schema.get_field_index(name), name, pa.array(values))
+                verdict = passes(study, pd.DataFrame(columns))
+                table = table.set_column(table.schema.get_field_index("passed"), "passed", pa.array(verdict))
+        return table.append_column("audited", pa.array(audited)).append_column("corrected", pa.array(corrected))
 
     def write(path: Path) -> None:
         writer = None
         try:
             for chunk in chunks:
-                table = pq.read_table(checkpoints / f"{chunk.key}.parquet")
+                table = amend(chunk, pq.read_table(checkpoints / f"{chunk.key}.parquet"))
                 if writer is None:
                     writer = pq.ParquetWriter(path, table.schema)
                 writer.write_table(table)

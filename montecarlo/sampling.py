@@ -118,6 +118,12 @@ def block_generator(seed: int, profile_grade: int | str, bore_grade: int | str, 
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
 
 
+def audit_generator(seed: int) -> np.random.Generator:
+    """The generator of the run-time audit's random samples (:mod:`montecarlo.audit`): a
+    stream of the study's seed apart from every block's."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(len(GRADES), len(GRADES), 0)))
+
+
 @dataclass(frozen=True)
 class Errors:
     """Sampled errors of one block: ``profile`` ``(S, z1)`` and ``bore`` ``(S, N_cs)`` [mm]."""

@@ -47,7 +47,7 @@ def test_run_writes_every_file(clean_run):
         assert summary["recommended"]["cost"] == cheapest
     provenance = json.loads((clean_run / "provenance.json").read_text())
     assert provenance["status"] == "complete" and provenance["seed"] == 7
-    assert provenance["solver_check"]["samples"] >= 20
+    assert provenance["audit"]["samples"] >= 64
     assert (clean_run.parent / "index.html").exists()
 
 
