@@ -6,7 +6,10 @@ path's error could flip, plus a fixed sample of the rest:
 
 * **near a limit**: every sample whose fast figure lies within :data:`BAND` times the
   fast path's stated accuracy (:data:`TOLERANCE`) of a limit, the closest first, up to
-  :data:`CAP` per grade combination;
+  :data:`CAP` per grade combination where those samples' verdicts could decide whether
+  it meets the yield target, up to :data:`CAP_CLEAR` where they cannot (they are then a
+  sample of the fast path's accuracy near the limits; a flip there moves the yield by
+  one sample and cannot change the answer);
 * **worst**: the sample with the largest fluctuation and the one with the largest lost
   motion of each combination (they feed the report and the worst-pattern search);
 * **random**: :data:`RANDOM` samples of the whole run, whatever its size, drawn from the
@@ -32,6 +35,7 @@ import math
 
 import numpy as np
 import pandas as pd
+from statsmodels.stats.proportion import proportion_confint
 
 from .engine import passes
 from .errors import AuditStopped
@@ -41,7 +45,8 @@ from .study import Study
 
 TOLERANCE = {"fluctuation_percent": 0.005, "lost_motion_arcmin": 0.001}  # relative: the fast path's stated accuracy
 BAND = 2.0  # samples within BAND × TOLERANCE of a limit can flip: audited
-CAP = 64  # near-limit samples audited per grade combination, the closest first
+CAP = 64  # near-limit samples audited per grade combination whose verdict they could decide, the closest first
+CAP_CLEAR = 8  # in a combination clear of the target either way
 RANDOM = 64  # samples of the whole run audited at random
 SYSTEMATIC = 0.05  # share of the audited samples that may disagree before the run stops
 SYSTEMATIC_MINIMUM = 3  # and the fewest disagreements that can be systematic
@@ -62,13 +67,17 @@ def limits_of(study: Study) -> dict[str, float]:
 def select(study: Study, samples: pd.DataFrame) -> pd.DataFrame:
     """The samples to audit, one row each: the grades, ``sample`` and ``reason``.
 
-    ``samples`` holds every sample's fast figures (one row per sample, the columns of a
-    chunk). ``reason`` names every reason a sample was chosen for, joined by ``+``
-    (``near limit``, ``worst``, ``random``); rows come in (combination, sample) order. The
-    frame's ``attrs`` holds how many samples lay near a limit before the cap.
+    ``samples`` holds every sample's fast figures and ``passed`` (one row per sample, the
+    columns of a chunk). ``reason`` names every reason a sample was chosen for, joined by
+    ``+`` (``near limit``, ``worst``, ``random``); rows come in (combination, sample)
+    order. Near-limit samples are audited up to :data:`CAP` in a combination where their
+    verdicts could decide whether it meets the yield target (:func:`can_decide`), up to
+    :data:`CAP_CLEAR` elsewhere. The frame's ``attrs["near_limit"]`` holds, per
+    combination, how many samples lay near a limit, how many were audited and whether
+    they could decide.
     """
     chosen: dict[tuple[int, int, int], list[str]] = {}
-    near_found = 0
+    near_limit = []
     limits = limits_of(study)
     for (pg, bg), group in samples.groupby(["profile_grade", "bore_grade"], sort=True):
         ids = group["sample"].to_numpy()
@@ -78,9 +87,14 @@ def select(study: Study, samples: pd.DataFrame) -> pd.DataFrame:
             with np.errstate(invalid="ignore"):
                 distance = np.fmin(distance, np.abs(values - limit) / limit / (BAND * TOLERANCE[metric]))
         near = np.flatnonzero(distance <= 1.0)
-        near_found += near.size
-        for i in near[np.lexsort((ids[near], distance[near]))][:CAP]:
+        decisive = can_decide(study, group["passed"].to_numpy(), near)
+        taken = near[np.lexsort((ids[near], distance[near]))][: CAP if decisive else CAP_CLEAR]
+        for i in taken:
             chosen.setdefault((int(pg), int(bg), int(ids[i])), []).append("near limit")
+        near_limit.append(
+            {"profile_grade": int(pg), "bore_grade": int(bg), "samples": len(group), "near_limit": int(near.size),
+             "audited": int(taken.size), "can_decide": decisive}
+        )  # fmt: skip
         for metric in limits:
             values = np.nan_to_num(group[metric].to_numpy(dtype=float), nan=-np.inf)
             if np.isfinite(values).any() or np.isposinf(values).any():
@@ -91,8 +105,28 @@ def select(study: Study, samples: pd.DataFrame) -> pd.DataFrame:
         chosen.setdefault((int(pg), int(bg), int(sample)), []).append("random")
     rows = [(*key, "+".join(dict.fromkeys(reasons))) for key, reasons in sorted(chosen.items())]
     frame = pd.DataFrame(rows, columns=[*KEY, "reason"])
-    frame.attrs["near_limit_found"] = near_found
+    frame.attrs["near_limit"] = near_limit
     return frame
+
+
+def can_decide(study: Study, passed: np.ndarray, near: np.ndarray) -> bool:
+    """Whether the verdicts of the samples ``near`` a limit could decide if a combination
+    meets the yield target: its interval's lower bound with all of them failing against
+    the bound with all of them passing, on either side of the target.
+
+    A scrambled Sobol' study's interval comes from its replicates, not from the counts:
+    there every combination counts as one they could decide.
+    """
+    if study.sampling != "random":
+        return True
+    n = passed.size
+    low_count = int(np.count_nonzero(passed)) - int(np.count_nonzero(passed[near]))
+    high_count = low_count + near.size
+    alpha = 1.0 - study.limits.confidence
+    low = proportion_confint(low_count, n, alpha=alpha, method="wilson")[0]
+    high = proportion_confint(high_count, n, alpha=alpha, method="wilson")[0]
+    target = study.limits.target_yield
+    return (low >= target) != (high >= target)
 
 
 def solve_exactly(study: Study, profile: np.ndarray, bore: np.ndarray | None) -> dict[str, np.ndarray]:
@@ -153,6 +187,7 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
         :data:`SYSTEMATIC_MINIMUM`) disagree.
     """
     n = len(compared)
+    near_limit = compared.attrs.get("near_limit", [])
     wrong = compared[compared["disagrees"]]
     reasons: dict[str, int] = {}
     for reason in compared["reason"]:
@@ -174,9 +209,12 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
     record = {
         "samples": n,
         "reasons": reasons,
-        "near_limit_found": int(compared.attrs.get("near_limit_found", 0)),
+        "near_limit_found": sum(c["near_limit"] for c in near_limit),
+        "near_limit_unaudited": sum(c["near_limit"] - c["audited"] for c in near_limit),
+        "near_limit_by_combination": near_limit,
         "band_relative": {m: BAND * TOLERANCE[m] for m in limits_of(study)},
         "cap_per_combination": CAP,
+        "cap_clear_of_the_target": CAP_CLEAR,
         "random": RANDOM,
         "tolerance_relative": dict(TOLERANCE),
         "tip_events": int(compared["tip_event"].sum()) if n else 0,

@@ -47,19 +47,20 @@ def bench_paper_cells(repeats: int = 3) -> dict[str, float]:
     return {"cells": cells, "wall_best_s": walls[0], "wall_median_s": walls[len(walls) // 2], "solve_s": solve_time}
 
 
-def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 20, run_samples: int = 10_000) -> dict[str, float]:
-    """Samples per second of the fast path on the seed's Table 1 drive, and of a run.
+def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 64, run_samples: int = 10_000) -> dict[str, float]:
+    """Samples per second of the fast path and of the exact solver on the seed's Table 1 drive.
 
     z1 = 43, IT7 profile and IT7 bores, a different error on every tooth and every bore,
     all metrics. Measured: the fast solver on ``samples`` samples (best of three) across
     this process's threads and in one thread; the exact solver on the first
-    ``exact_samples`` of them, for the speed-up and the agreement; and one engine chunk of
-    ``run_samples`` samples, which adds the sampling, the run-time exact check the issue
-    asks for (0.5 % of the samples) and the result table.
+    ``exact_samples`` of them across this process's threads (the run-time audit's rate),
+    for the speed-up and the agreement; and one engine chunk of ``run_samples`` samples,
+    which adds the sampling and the result table.
     """
     import numba
     import numpy as np
 
+    from .audit import relative_difference
     from .engine import Chunk, fast_solver, run_chunk
     from .kinematics import solve
     from .sampling import BLOCK, block_generator, draw_block
@@ -72,17 +73,11 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 20, run_sample
     profile_zone, bore_zone = study.zones(7, 7)
     blocks = [
         draw_block(
-            block_generator(1, 7, 7, b),
-            BLOCK,
-            43,
-            8,
-            profile_zone,
-            bore_zone,
-            study.profile_distribution,
+            block_generator(1, 7, 7, b), BLOCK, 43, 8, profile_zone, bore_zone, study.profile_distribution,
             study.bore_distribution,
         )
         for b in range(-(-samples // BLOCK))
-    ]
+    ]  # fmt: skip
     profile = np.concatenate([b.profile for b in blocks])[:samples]
     clearance = np.concatenate([b.bore for b in blocks])[:samples]
     start = time.perf_counter()
@@ -100,16 +95,16 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 20, run_sample
 
     fast_rate, fast = best_rate(True, samples)
     thread_rate, _ = best_rate(False, min(samples, 5000))
+    solve(drive, profile[:2], clearance[:2])  # the exact solver's kernels, compiled or loaded
     start = time.perf_counter()
     exact = solve(drive, profile[:exact_samples], clearance[:exact_samples])
     exact_rate = exact_samples / (time.perf_counter() - start)
     agreement = {}
     for name in ("fluctuation_percent", "lost_motion_arcmin", "dphi_rad"):
-        f, e = fast[name][:exact_samples], getattr(exact, name)
-        agreement[name] = float(np.max(np.abs(f - e) / np.abs(e)))
+        agreement[name] = float(np.nanmax(relative_difference(fast[name][:exact_samples], getattr(exact, name))))
     solver.parallel = True
     start = time.perf_counter()
-    frame, check = run_chunk(study, solver, Chunk(7, 7, 0, -(-run_samples // BLOCK), run_samples))
+    frame, _ = run_chunk(study, solver, Chunk(7, 7, 0, -(-run_samples // BLOCK), run_samples))
     run_rate = len(frame) / (time.perf_counter() - start)
     return {
         "samples": samples, "threads": numba.get_num_threads(), "table_build_s": build, "warm_up_s": warm_up,
@@ -118,7 +113,7 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 20, run_sample
         "exact_samples": exact_samples, "exact_samples_per_s": exact_rate, "speed_up": fast_rate / exact_rate,
         "worst_fluctuation_difference": agreement["fluctuation_percent"],
         "worst_lost_motion_difference": agreement["lost_motion_arcmin"],
-        "run_samples": len(frame), "run_checked": check["samples"], "run_samples_per_s": run_rate,
+        "run_samples": len(frame), "run_samples_per_s": run_rate,
     }  # fmt: skip
 
 
@@ -136,112 +131,8 @@ def bench_study(samples: int):
     )  # fmt: skip
 
 
-def peak_kib() -> int:
-    """This process's peak resident memory [KiB]: ``VmHWM`` (``ru_maxrss`` would also
-    count the parent's memory at ``fork``, which Linux carries over into the child)."""
-    with open("/proc/self/status", encoding="ascii") as status:
-        for line in status:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1])
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-
-_SOLVE_ONE_CHUNK = """
-from montecarlo.bench import bench_study, peak_kib
-from montecarlo.engine import Chunk, fast_solver, run_chunk
-study = bench_study(2500)
-run_chunk(study, fast_solver(study), Chunk(7, 7, 0, 5, 2500))
-print(peak_kib())
-"""
-
-_ASSEMBLE = """
-import sys
-from pathlib import Path
-from montecarlo.analysis import analyse_run
-from montecarlo.bench import bench_study, peak_kib
-from montecarlo.engine import plan, recommend, summarise
-from montecarlo.runner import _gather
-study = bench_study(int(sys.argv[1]))
-folder = Path(sys.argv[2])
-chunks = plan(study, 2500)
-samples = _gather(folder / "chunks", chunks, folder / "samples.parquet")
-cells = summarise(study, samples)
-print(peak_kib())
-chosen, _ = recommend(study, cells)
-analyse_run(study, cells, samples, chosen)
-print(peak_kib())
-"""
-
-
-def bench_memory(samples: int = 1_000_000) -> dict[str, float]:
-    """Peak resident memory of a run's two parts, each in a fresh interpreter [MiB].
-
-    * one chunk (2,500 samples) through the fast solver and the run-time check: what
-      each worker holds, whatever the study's size;
-    * the end of a run of ``samples`` samples of the Table 1 drive: every checkpoint
-      streamed into ``samples.parquet``, the summary and the analysis. The checkpoints
-      hold real sampled errors (the bulk of the bytes) and stand-in metrics, so this
-      part needs no hours of solving.
-    """
-    import numpy as np
-    import pandas as pd
-
-    from .engine import METRICS, plan
-    from .runner import write_parquet
-    from .sampling import BLOCK, block_generator, draw_block
-
-    chunk_kib = int(subprocess.run([sys.executable, "-c", _SOLVE_ONE_CHUNK], check=True, capture_output=True,
-                                   text=True).stdout.split()[-1])  # fmt: skip
-    study = bench_study(samples)
-    zone_p, zone_b = study.zones(7, 7)
-    with tempfile.TemporaryDirectory() as folder:
-        start = time.perf_counter()
-        for chunk in plan(study, 2500):
-            parts = [
-                draw_block(
-                    block_generator(1, 7, 7, b),
-                    BLOCK,
-                    43,
-                    8,
-                    zone_p,
-                    zone_b,
-                    study.profile_distribution,
-                    study.bore_distribution,
-                )
-                for b in range(chunk.first, chunk.first + chunk.blocks)
-            ]
-            profile = np.concatenate([p.profile for p in parts])[: chunk.samples]
-            bore = np.concatenate([p.bore for p in parts])[: chunk.samples]
-            rng = np.random.default_rng(chunk.first)
-            frame = pd.DataFrame(
-                {"sample": chunk.first * BLOCK + np.arange(chunk.samples), "profile_grade": 7, "bore_grade": 7,
-                 "profile_error_mm": list(profile), "bore_error_mm": list(bore),
-                 **{name: rng.gamma(4.0, 0.5, chunk.samples) for name in METRICS},
-                 "exact": False}
-            )  # fmt: skip
-            frame["passed"] = frame["fluctuation_percent"] < 5.0
-            write_parquet(Path(folder) / "chunks" / f"{chunk.key}.parquet", frame)
-        written = time.perf_counter() - start
-        start = time.perf_counter()
-        out = subprocess.run([sys.executable, "-c", _ASSEMBLE, str(samples), folder], check=True, capture_output=True,
-                             text=True)  # fmt: skip
-        assemble = time.perf_counter() - start
-        size = (Path(folder) / "samples.parquet").stat().st_size
-    return {
-        "samples": samples,
-        "chunk_peak_mib": chunk_kib / 1024,
-        "summary_peak_mib": int(out.stdout.split()[-2]) / 1024,
-        "assemble_peak_mib": int(out.stdout.split()[-1]) / 1024,
-        "assemble_s": assemble,
-        "checkpoints_written_s": written,
-        "samples_parquet_mib": size / 2**20,
-    }
-
-
 # Whole runs of ``montecarlo run`` as a user starts them: a fresh interpreter per run,
-# start-up, the pool, the run-time exact check, the analysis and the report included.
+# start-up, the pool, the run-time audit, the analysis and the report included.
 
 _RUN_STUDY_NAME = "bench_run"
 _RUN_COMBINATIONS = 4  # profile_grades × bore_grades below
@@ -274,7 +165,7 @@ lost_motion_arcmin = 3.0
 target_yield = 0.9
 """
 
-_WARM_UP_SAMPLES = 20  # per combination: the run-time check solves at least 20 samples anyway
+_WARM_UP_SAMPLES = 20  # per combination
 _PROVENANCE_TIMINGS = ("status", "started", "finished", "wall_time_s", "chunks", "chunks_resumed", "workers")
 
 
@@ -313,8 +204,9 @@ def _run_provenance(out: Path) -> dict | None:
     except (OSError, ValueError):
         return None
     timings = {key: provenance[key] for key in _PROVENANCE_TIMINGS if key in provenance}
-    if "solver_check" in provenance:
-        timings["solver_check"] = provenance["solver_check"]
+    for key in ("stage_s", "audit"):
+        if key in provenance:
+            timings[key] = provenance[key]
     return timings
 
 
@@ -340,7 +232,7 @@ def bench_run_throughput(small: int = 2000, large: int = 20_000, workers: int = 
     times removes what a run costs whatever its size (start-up, the pool, kernels, the
     analysis, the worst-case search and the report), so
     ``marginal_samples_per_s = 4·(large − small) / (wall_large − wall_small)`` is what one
-    more sample costs, the run-time exact check included. A run of 20 samples per
+    more sample costs, its share of the run-time audit included. A run of 20 samples per
     combination goes first (``warm_up``): the first of a series of runs is slower by
     several seconds (numba's kernels compiled again after a change to their module, or
     loaded, files read afresh), which would otherwise shrink the difference.
@@ -360,7 +252,7 @@ def bench_run_throughput(small: int = 2000, large: int = 20_000, workers: int = 
         ``combinations``, ``workers``; per run (``warm_up``, ``small`` and ``large``):
         ``samples`` (all combinations), ``wall_s``, ``samples_per_s``, ``exit_code``,
         ``answer`` (the last line of stdout), ``stderr_tail`` (where the run failed) and
-        ``provenance`` (its timings and solver check, or None); ``marginal_samples_per_s``
+        ``provenance`` (its timings and audit, or None); ``marginal_samples_per_s``
         and the same from the runs' own ``wall_time_s`` (``marginal_run_samples_per_s``,
         start-up and report left out), None unless both runs completed and the large one
         took longer.
@@ -531,7 +423,7 @@ def bench_million(samples_per_combination: int = 250_000, workers: int = 2, say=
         ``peak_rss_by_process`` (each process's RSS at that peak [MiB], its command line),
         ``peak_tree_pss_mib``, ``peak_processes`` (largest tree seen), ``polls``, ``run_folder_mib`` (the run's
         folder at the end), ``samples_parquet_mib`` and ``provenance`` (the run's timings
-        and solver check, or None).
+        and audit, or None).
     """
     import threading
     from collections import deque

@@ -131,10 +131,15 @@ def _parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="measure the solver's speed")
     bench.add_argument("--repeats", type=int, default=3, help="runs of the timed command (default 3)")
     bench.add_argument(
-        "--memory",
-        type=_whole(10_000, 10_000_000),
-        metavar="SAMPLES",
-        help="also measure peak memory of a run of SAMPLES samples (for example 1000000)",
+        "--runs",
+        action="store_true",
+        help="also whole runs of the Table 1 drive: marginal throughput (4 combinations, 2,000 against 20,000 "
+        "samples each) and a 10^6-sample run with the peak memory of its process tree (about 3 minutes)",
+    )
+    bench.add_argument(
+        "--quick-start",
+        action="store_true",
+        help="also README's Quick start main job from a fresh clone, install included",
     )
     return parser
 
@@ -351,27 +356,29 @@ def _bench(args: argparse.Namespace) -> int:
         f"Monte Carlo, Table 1 drive, IT7/IT7, per-tooth and per-bore errors, all metrics: fast path "
         f"{mc['fast_samples_per_s']:,.0f} samples/s on {mc['threads']} threads ({mc['thread_samples_per_s']:,.0f} "
         f"in one) over {mc['samples']:,} samples (target 20,000), {mc['fallback_share']:.2%} handed to the exact "
-        f"solver; exact solver {mc['exact_samples_per_s']:.1f} samples/s, speed-up {mc['speed_up']:,.0f}x, "
+        f"solver; exact solver {mc['exact_samples_per_s']:.1f} samples/s on {mc['threads']} threads (target 30), "
+        f"speed-up {mc['speed_up']:,.0f}x, "
         f"largest difference on {mc['exact_samples']} samples: fluctuation {mc['worst_fluctuation_difference']:.1e}, "
         f"lost motion {mc['worst_lost_motion_difference']:.1e} (relative); tables {mc['table_build_s']:.1f} s, "
         f"kernels ready in {mc['warm_up_s']:.1f} s"
     )
     print(
-        f"one engine chunk of {mc['run_samples']:,} samples with the run-time exact check of "
-        f"{mc['run_checked']} samples: {mc['run_samples_per_s']:,.0f} samples/s"
+        f"one engine chunk of {mc['run_samples']:,} samples (sampling included): "
+        f"{mc['run_samples_per_s']:,.0f} samples/s"
     )
-    if args.memory:
-        from .bench import bench_memory
 
-        mem = bench_memory(args.memory)
-        print(
-            f"memory: one chunk of 2,500 samples (per worker, any study size) peaks at "
-            f"{mem['chunk_peak_mib']:,.0f} MiB; "
-            f"the end of a {mem['samples']:,}-sample run: samples.parquet ({mem['samples_parquet_mib']:,.0f} MiB) "
-            f"and the summary peak at {mem['summary_peak_mib']:,.0f} MiB, with the analysis at "
-            f"{mem['assemble_peak_mib']:,.0f} MiB, in {mem['assemble_s']:.0f} s "
-            f"(target: under 2 GiB)"
-        )
+    def say(line: str) -> None:
+        print(f"  {line}", file=sys.stderr)
+
+    if args.runs:
+        from .bench import bench_million, bench_run_throughput, format_million, format_run_throughput
+
+        print(format_run_throughput(bench_run_throughput(say=say)))
+        print(format_million(bench_million(say=say)))
+    if args.quick_start:
+        from .bench import bench_quickstart, format_quickstart
+
+        print(format_quickstart(bench_quickstart(say=say)))
     return EXIT_OK
 
 

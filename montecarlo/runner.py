@@ -81,6 +81,26 @@ def write_parquet(path: Path, frame: pd.DataFrame) -> None:
     _atomic_write(path, lambda p: frame.to_parquet(p, index=False))
 
 
+def write_samples(path: Path, frame: pd.DataFrame) -> None:
+    """Write a chunk's samples atomically, the sampled errors as fixed-size lists (one
+    value per lobe, per bore): arrow builds those from one array, eight times faster
+    than from a list of arrays."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(frame.drop(columns=list(ERRORS)), preserve_index=False)
+    for position, name in zip((3, 4), ERRORS, strict=True):
+        values = np.stack(frame[name].to_numpy()) if len(frame) else np.empty((0, 0))
+        width = values.shape[1]
+        column = (
+            pa.FixedSizeListArray.from_arrays(pa.array(values.ravel(), pa.float64()), width)
+            if width
+            else pa.array([[] for _ in range(len(frame))], pa.list_(pa.float64()))
+        )
+        table = table.add_column(position, name, column)
+    _atomic_write(path, lambda p: pq.write_table(table, p))
+
+
 class Lock:
     """An exclusive lock file holding the PID; a lock left by a dead process is taken over."""
 
@@ -306,7 +326,7 @@ def run_study(
             say(f"{study.name}: resuming, {done_before} of {len(chunks)} chunks already done")
 
         def store(chunk: Chunk, frame: pd.DataFrame, info: dict) -> None:
-            write_parquet(checkpoints / f"{chunk.key}.parquet", frame)  # a chunk is done once this exists
+            write_samples(checkpoints / f"{chunk.key}.parquet", frame)  # a chunk is done once this exists
 
         total = sum(c.samples for c in chunks)
         done = sum(c.samples for c in chunks if c not in todo)
@@ -424,7 +444,7 @@ def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[
     compare (:func:`montecarlo.audit.compare`)."""
     from .sampling import BLOCK
 
-    fast = _read(checkpoints, chunks, [*audit.KEY, *audit.COMPARED])
+    fast = _read(checkpoints, chunks, [*audit.KEY, *audit.COMPARED, "passed"])
     selection = audit.select(study, fast)
     del fast
     bores = study.drive.output is not None
@@ -462,7 +482,7 @@ def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[
             clock = time.time()
             say(f"{study.name}: audit: IT{pg}/IT{bg} done, {solved:,} samples solved exactly")
     compared = audit.compare(pd.concat(parts, ignore_index=True))
-    compared.attrs["near_limit_found"] = selection.attrs["near_limit_found"]
+    compared.attrs["near_limit"] = selection.attrs["near_limit"]
     return compared
 
 

@@ -35,15 +35,32 @@ def test_select_takes_the_samples_near_a_limit_closest_first_up_to_the_cap(small
     lost[near] = limit + band * np.linspace(-0.99, 0.99, near.size)
     lost[5] = limit + 1.01 * band  # just outside the band
     frame = _frame(small, {(6, 7): {"fluctuation_percent": np.full(n, 0.1), "lost_motion_arcmin": lost}})
+    # Half the samples pass otherwise: with the yield near the target of 0.5 the
+    # near-limit verdicts decide whether the combination meets it.
+    frame["passed"] = (frame["lost_motion_arcmin"] <= limit) & (frame["sample"] % 2 == 0)
     chosen = audit.select(small, frame)
     picked = chosen[chosen["reason"].str.contains("near limit")]["sample"].to_numpy()
     assert picked.size == audit.CAP
-    assert chosen.attrs["near_limit_found"] == near.size
+    assert chosen.attrs["near_limit"][0]["near_limit"] == near.size
+    assert chosen.attrs["near_limit"][0]["can_decide"]
     distance = np.abs(lost - limit)
     assert distance[picked].max() <= np.sort(distance[near])[audit.CAP - 1]  # the closest ones
     assert 5 not in picked
     assert (chosen["reason"].str.contains("random")).sum() == audit.RANDOM
     assert (chosen["reason"].str.contains("worst")).any()
+
+
+def test_near_limit_samples_that_cannot_decide_are_sampled_not_all_audited(small):
+    # Every sample passes but the near-limit ones: yield 0.9 ± 0.1 against a target of
+    # 0.5, whatever those verdicts are.
+    limit = small.limits.lost_motion_arcmin
+    lost = np.full(1000, 1.0)
+    lost[:100] = limit * (1 + 1e-4)
+    frame = _frame(small, {(6, 7): {"fluctuation_percent": np.full(1000, 0.1), "lost_motion_arcmin": lost}})
+    frame["passed"] = frame["lost_motion_arcmin"] <= limit
+    chosen = audit.select(small, frame)
+    assert not chosen.attrs["near_limit"][0]["can_decide"]
+    assert chosen["reason"].str.contains("near limit").sum() == audit.CAP_CLEAR
 
 
 def test_select_depends_on_the_samples_not_on_their_order(small):
@@ -55,6 +72,7 @@ def test_select_depends_on_the_samples_not_on_their_order(small):
             (8, 7): {"fluctuation_percent": rng.gamma(2, 1, 700), "lost_motion_arcmin": rng.gamma(8, 0.5, 700)},
         },
     )
+    frame["passed"] = frame["lost_motion_arcmin"] <= small.limits.lost_motion_arcmin
     one = audit.select(small, frame)
     other = audit.select(small, frame.sample(frac=1.0, random_state=1))
     pd.testing.assert_frame_equal(one, other)
