@@ -417,6 +417,7 @@ def allowable_for_yield(
     widest zone whose Wilson lower bound reaches the target is found by bisection on the
     fast solver; the coarsest IT grade inside it is then checked, and one grade coarser.
     """
+    from .audit import relative_difference
     from .engine import passes
     from .perturbation import PerturbationSolver
     from .sampling import block_generator, draw_block
@@ -465,13 +466,20 @@ def allowable_for_yield(
         clearance = bz * unit.bore + drive.designed_bore_clearance if bores else None
         return solver.solve(np.minimum(profile, solver.profile_limit), clearance)
 
+    evaluated = 0
+
     def lower_bound(width: float) -> tuple[float, float]:
+        nonlocal evaluated
         result = metrics(width)
         frame = pd.DataFrame({k: result[k] for k in ("fluctuation_percent", "lost_motion_arcmin")})
         passed = int(passes(study, frame).sum())
         low, _ = proportion_confint(passed, samples, alpha=alpha, method="wilson")
-        if progress:
-            progress(f"{feature} zone {width * 1000:.2f} µm: yield {passed / samples:.1%}, lower bound {low:.1%}")
+        evaluated += 1
+        if progress:  # 12 widths of the bisection, then about 3 for the grades
+            progress(
+                f"step {evaluated} of about 15: {feature} zone {width * 1000:.3g} µm, {samples} samples: "
+                f"yield {passed / samples:.1%}, lower bound {low:.1%}"
+            )
         return float(low), passed / samples
 
     target = limits.target_yield
@@ -507,9 +515,8 @@ def allowable_for_yield(
         )
         gaps = {}
         for name in ("fluctuation_percent", "lost_motion_arcmin"):
-            f, e = fast[name][rows], getattr(exact, name)
-            ok = np.isfinite(f) & np.isfinite(e)
-            gaps[name] = float(np.max(np.abs(f[ok] - e[ok]) / np.maximum(np.abs(e[ok]), 1e-12), initial=0.0))
+            difference = relative_difference(fast[name][rows], getattr(exact, name))
+            gaps[name] = float(np.nanmax(difference, initial=0.0))
         confirmation = {"samples": int(rows.size), "largest_relative_difference": gaps}
     return Allowable(
         feature=feature,

@@ -292,7 +292,9 @@ def _allowable(args: argparse.Namespace) -> int:
         _print_grade(answer, unit)
         if args.for_yield:
             limited = study.replace(limits=_limits(study, lost_motion=args.lost_motion_arcmin))
-            result = allowable_for_yield(limited, "bore", profile_grade=args.profile_grade, samples=args.samples)
+            result = allowable_for_yield(
+                limited, "bore", profile_grade=args.profile_grade, samples=args.samples, progress=_progress
+            )
             _print_yield(result)
     if args.fluctuation_percent is not None:
         answer = allowable_profile(drive, args.fluctuation_percent)
@@ -301,9 +303,16 @@ def _allowable(args: argparse.Namespace) -> int:
         _print_grade(answer, "%")
         if args.for_yield:
             limited = study.replace(limits=_limits(study, fluctuation=args.fluctuation_percent))
-            result = allowable_for_yield(limited, "profile", bore_grade=args.bore_grade, samples=args.samples)
+            result = allowable_for_yield(
+                limited, "profile", bore_grade=args.bore_grade, samples=args.samples, progress=_progress
+            )
             _print_yield(result)
     return EXIT_OK
+
+
+def _progress(line: str) -> None:
+    """A progress line of a long computation, on standard error (the answer goes to standard output)."""
+    print(f"  {line}", file=sys.stderr, flush=True)
 
 
 def _limits(study, *, fluctuation: float | None = None, lost_motion: float | None = None):

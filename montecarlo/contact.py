@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 _NEWTON_STEP = 1e-10  # [rad] a plain Newton step this small: the next is below 1e-18
 _BRACKET_TOL = 1e-13  # [rad] of the contact parameter; λ is then exact to ~1e-14 rad
@@ -180,7 +180,7 @@ def flanks(z1, n, r, e, direction, phi, pin, delta, rotation, rate):
         rotation[i], rate[i], _, _, _ = flank(z1, n, r, e, direction, phi[i], pin[i], delta[i])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carrier, first, last):
     """The first contact over all ring pins at every input angle of cases ``first .. last − 1``.
 
@@ -188,7 +188,8 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
     [mm]; into ``rotation``, ``rate`` and ``carrier`` ``(S, A)``: the smallest ``λ`` (lag,
     ``direction`` +1) or the largest (lead, −1) over the pins, its ``dλ/dφ1`` and its pin
     (the lowest-numbered of equal ones). Each pin's contact starts Newton from the
-    previous angle's, moved along ``dθ/dφ1``.
+    previous angle's, moved along ``dθ/dφ1``. Without the GIL: threads take slices of
+    cases (:func:`montecarlo.threads.in_slices`).
     """
     count = angles.shape[1]
     pins = int(n)
@@ -218,13 +219,3 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
                         theta = np.nan
                 if direction * (value - rotation[s, a]) < 0.0:
                     rotation[s, a], rate[s, a], carrier[s, a] = value, value_rate, k
-
-
-@njit(cache=True, parallel=True)
-def envelope_parallel(z1, n, r, e, direction, angles, profile_error, rotation, rate, carrier, parts):
-    """:func:`envelope` of every case, in ``parts`` slices across this process's threads."""
-    cases = angles.shape[0]
-    parts = max(1, min(cases, parts))
-    for part in prange(parts):
-        envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carrier,
-                 part * cases // parts, (part + 1) * cases // parts)  # fmt: skip

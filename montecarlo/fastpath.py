@@ -40,12 +40,17 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 LEVELS = 64  # profile-error (and clearance) levels of the block bounds
 BLOCK_STEPS = 16  # grid steps per block
 MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
 HIDDEN_PINS = 2  # pins carrying strictly inside one grid interval, per interval and direction
+# Arguments that are constants at a call site are passed as these run-time values: numba
+# compiles a function once more for every literal 0, 1 or True it is called with.
+LAG, LEAD = np.int64(0), np.int64(1)  # directions (index 0 and 1 of the tables)
+FIRST, LAST = np.int64(0), np.int64(-1)  # the first point, every point
+TRUE = np.bool_(True)
 ROW_PINS = 2 + HIDDEN_PINS  # carriers of one interval: its two ends and the hidden ones
 ROOT_STEPS = 3.0  # a contact is interpolated where x is at least this many steps of u (see _interpolable)
 MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1e-4)
@@ -234,7 +239,7 @@ def _interpolate(row, u, geometry, d, phi, delta):
         if smooth:
             value = _quintic(row[end, 0], row[end, 1], row[end, 2], row[end, 3], row[end, 4], row[end, 5], u)
         else:
-            value = exact_contact(geometry, d, phi, int(row[end, 7]), delta)[0]
+            value = exact_contact(geometry, d, phi, int(row[end, 7]), delta, np.nan)[0]
         best = min(best, value)
     return np.nan if best == np.inf else best
 
@@ -268,7 +273,7 @@ def _curve(geometry, theta, delta):
 
 
 @njit(cache=True)
-def exact_contact(geometry, d, phi, pin, delta, start=np.nan):
+def exact_contact(geometry, d, phi, pin, delta, start):
     """Exact contact of ring pin ``pin`` at input angle ``phi`` on its lobe (the scalar form
     of :func:`montecarlo.kinematics.flank_contact`): ``μ``, ``dμ/dφ1``, exists, and the
     contact's curve parameter ``θ`` (a good ``start`` for a nearby input angle)."""
@@ -447,9 +452,9 @@ def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
 
 
 @njit(cache=True)
-def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates, first=0, last=-1):
+def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates, first, last):
     """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b`` (its
-    points ``first .. last``, all by default); status."""
+    points ``first .. last``: ``FIRST, LAST`` for all); status."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
     count, steps = int(tables.grid[1]), int(tables.grid[3])
     upper = _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
@@ -563,7 +568,7 @@ def _switches(tables, d, delta, levels, slot, hidden, first, last, switch_angle,
                     near = _quintic(ry0, h * rr0, h * h * rc0, ry1, h * rr1, h * h * rc1, u)
                     if near > mu + 0.01 * abs(mu) + 1e-12:
                         continue
-                mr, _, er, _ = exact_contact(geometry, d, phi, r, delta)
+                mr, _, er, _ = exact_contact(geometry, d, phi, r, delta, np.nan)
                 if er and mr < lowest:
                     lowest, inner = mr, r
             if inner >= 0:
@@ -605,7 +610,8 @@ def _edge(tables, slot, delta, phi):
     a = min(max(math.floor(phi / h + 0.5), 0), count - 2)
     best, rate = np.inf, 0.0
     for end in range(2):
-        mu, r, exists, _ = exact_contact(geometry, 0, phi, int(contacts[0, a + end, slot[a + end], PIN]), delta)
+        pin = int(contacts[0, a + end, slot[a + end], PIN])
+        mu, r, exists, _ = exact_contact(geometry, LAG, phi, pin, delta, np.nan)
         if exists and mu < best:
             best, rate = mu, r
     return best, rate, best < np.inf
@@ -624,7 +630,7 @@ def _lag(tables, delta, levels, value, slot, hidden, xs, switch_angle, switch_va
     lower = np.empty(tables.entities.shape[2])
     candidates = np.empty(tables.entities.shape[2], np.int64)
     for b in range(blocks):
-        status = _envelope_block(tables, 0, b, delta, levels, value, slot, xs, rates, lower, candidates)
+        status = _envelope_block(tables, LAG, b, delta, levels, value, slot, xs, rates, lower, candidates, FIRST, LAST)
         if status != OK:
             return status, 0.0, 0, 0.0
     # |i/i0 − 1| grows with the rate's distance from zero either way: only the extremes
@@ -640,7 +646,7 @@ def _lag(tables, delta, levels, value, slot, hidden, xs, switch_angle, switch_va
         low, high, ends = min(low, rate), max(high, rate), max(ends, mu)
     deviation = max(_deviation(low, z1), _deviation(high, z1))
     status, at_switches, switches, peak = _switches(
-        tables, 0, delta, levels, slot, hidden, 0, count - 1, switch_angle, switch_value, 0, lower
+        tables, LAG, delta, levels, slot, hidden, FIRST, count - 1, switch_angle, switch_value, FIRST, lower
     )
     peak = max(peak, ends)
     return status, max(deviation, at_switches), switches, peak
@@ -661,7 +667,7 @@ def _lag_minimum(tables, slot, delta, value):
     for start in (a - 1, a):
         if start < 0 or start > count - 2:
             continue
-        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, 0, start, pin, delta)
+        y0, r0, c0, y1, r1, c1, ok = _pin_ends(contacts, slot_of, LAG, start, pin, delta)
         if not ok:
             continue
         m0, m1, k0, k1 = h * r0, h * r1, h * h * c0, h * h * c1
@@ -806,8 +812,8 @@ def _play_cached(geometry, bore_angles, cache, base, h, phi, delta, reach, plus,
     position = phi / h + 0.5
     i = min(max(math.floor(position) - base, 0), cache.shape[1] - 1)
     u = position - (base + i)
-    lag = _interpolate(cache[0, i], u, geometry, 0, phi, delta)
-    lead = -_interpolate(cache[1, i], u, geometry, 1, phi, delta)
+    lag = _interpolate(cache[0, i], u, geometry, LAG, phi, delta)
+    lead = -_interpolate(cache[1, i], u, geometry, LEAD, phi, delta)
     return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
 
 
@@ -866,7 +872,7 @@ def _lost_motion(
     n_bores = bore_angles.shape[1]
     reach = geometry[3] + clearance
     levels = np.empty((n_bores, 2), np.int64)
-    pruned = True
+    pruned = TRUE
     for j in range(n_bores):
         level = (clearance[j] - clearance_low) / clearance_step
         if level < -1e-9 or level > LEVELS + 1e-9:
@@ -889,7 +895,7 @@ def _lost_motion(
         lag = lag_peak[b]
         for a in range(b * steps, min((b + 1) * steps, count - 1) + 1):
             lag = max(lag, values[0, a])
-        lead = _block_bounds(entities, entity_count, bounds, 1, b, lobe_levels, lower)
+        lead = _block_bounds(entities, entity_count, bounds, LEAD, b, lobe_levels, lower)
         top, bottom = np.inf, -np.inf
         for j in range(n_bores):
             top = min(top, bore_bounds[b, j, levels[j, 1], 1])  # m + half grows with the clearance
@@ -899,7 +905,7 @@ def _lost_motion(
     rates = np.empty(count)
     slots[1, :] = -1
     lead_angles, lead_values = switch_angles[1], switch_values[1]
-    lead_switches = 0
+    lead_switches = FIRST
     play = np.full(count, np.nan)
     best = -np.inf
     for b in np.argsort(-bound):
@@ -915,13 +921,13 @@ def _lost_motion(
                 todo |= slots[1, a] < 0
             if todo:
                 status = _envelope_block(
-                    tables, 1, nb, delta, lobe_levels, values[1], slots[1], xs[1], rates, lower, candidates, i0, i1
+                    tables, LEAD, nb, delta, lobe_levels, values[1], slots[1], xs[1], rates, lower, candidates, i0, i1
                 )
                 if status != OK:
                     return status, np.nan
         first = lead_switches
         status, _, lead_switches, _ = _switches(
-            tables, 1, delta, lobe_levels, slots[1], hidden, b * steps, min((b + 1) * steps, count - 1),
+            tables, LEAD, delta, lobe_levels, slots[1], hidden, b * steps, min((b + 1) * steps, count - 1),
             lead_angles, lead_values, lead_switches, lower,
         )  # fmt: skip
         if status != OK:
@@ -940,8 +946,8 @@ def _lost_motion(
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
-                lag = _envelope_at(contacts, slot_of, geometry, 0, slots[0], hidden, delta, phi, h, count)
-                lead = -_envelope_at(contacts, slot_of, geometry, 1, slots[1], hidden, delta, phi, h, count)
+                lag = _envelope_at(contacts, slot_of, geometry, LAG, slots[0], hidden, delta, phi, h, count)
+                lead = -_envelope_at(contacts, slot_of, geometry, LEAD, slots[1], hidden, delta, phi, h, count)
                 value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
                 if math.isnan(value):
                     return JUMP, np.nan
@@ -1023,10 +1029,10 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
             return np.nan, np.nan
         lo, hi = max((first - 1.5) * h, 0.0), (first - 0.5) * h
         row = np.empty((ROW_PINS, 8))
-        _fill(contacts, slot_of, 0, slot, hidden, delta, first - 1, h, z1, row)
+        _fill(contacts, slot_of, LAG, slot, hidden, delta, first - 1, h, z1, row)
         for _ in range(60):
             middle = 0.5 * (lo + hi)
-            f = _interpolate(row, middle / h + 0.5 - (first - 1), geometry, 0, middle, delta) - middle / z1
+            f = _interpolate(row, middle / h + 0.5 - (first - 1), geometry, LAG, middle, delta) - middle / z1
             if math.isnan(f):
                 return np.nan, np.nan
             if f < 0.0:
@@ -1052,13 +1058,13 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
     lo, hi = position, following
     interval = a - 1  # following is grid point a; position lies in the interval before it
     row = np.empty((ROW_PINS, 8))
-    _fill(contacts, slot_of, 0, slot, hidden, delta, interval, h, z1, row)
+    _fill(contacts, slot_of, LAG, slot, hidden, delta, interval, h, z1, row)
     # The Illinois variant of regula falsi: the gap is smooth in the bracket.
     f_lo = _bore_gap(
-        geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval, geometry, 0, lo, delta), clearance
+        geometry, bore_angles, lo, _interpolate(row, lo / h + 0.5 - interval, geometry, LAG, lo, delta), clearance
     )
     f_hi = _bore_gap(
-        geometry, bore_angles, hi, _interpolate(row, hi / h + 0.5 - interval, geometry, 0, hi, delta), clearance
+        geometry, bore_angles, hi, _interpolate(row, hi / h + 0.5 - interval, geometry, LAG, hi, delta), clearance
     )
     if math.isnan(f_lo) or math.isnan(f_hi):
         return phi0, np.nan
@@ -1070,7 +1076,7 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
         x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
         if not lo < x < hi:
             x = 0.5 * (lo + hi)
-        lag = _interpolate(row, x / h + 0.5 - interval, geometry, 0, x, delta)
+        lag = _interpolate(row, x / h + 0.5 - interval, geometry, LAG, x, delta)
         if math.isnan(lag):
             return phi0, np.nan
         f = _bore_gap(geometry, bore_angles, x, lag, clearance)
@@ -1092,9 +1098,12 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
 # --------------------------------------------------------------------------- the kernel
 
 
-@njit(cache=True)
-def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, last):
-    """Samples ``first .. last − 1`` into ``out``: see :func:`solve_samples`."""
+@njit(cache=True, nogil=True)
+def solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, last):
+    """Figures of samples ``first .. last − 1`` into their rows of ``out`` ``(S, 7)``: ratio
+    deviation, λ max, λ min, lost motion [rad], φ0, φ at the first bore contact, status
+    (:data:`OK` or why the sample is doubtful). Without the GIL: threads take slices
+    (:func:`montecarlo.threads.in_slices`)."""
     count = int(tables.grid[1])
     values = np.empty((2, count))
     slots = np.empty((2, count), np.int64)
@@ -1139,28 +1148,3 @@ def _solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, 
                 out[s, 6] = JUMP
                 continue
         out[s, 6] = OK
-
-
-@njit(cache=True, parallel=True)
-def solve_samples(tables, bore_tables, delta, clearance, with_bores, parts):
-    """Figures of every sample, ``(S, 7)``: ratio deviation, λ max, λ min, lost motion [rad],
-    φ0, φ at the first bore contact, status (:data:`OK` or why the sample is doubtful).
-
-    Across this process's threads, in ``parts`` slices of samples (the kernel itself is
-    compiled serially, which numba optimises better than a parallel loop body).
-    """
-    samples = delta.shape[0]
-    out = np.full((samples, 7), np.nan)
-    parts = max(1, min(samples, parts))
-    for part in prange(parts):
-        _solve_range(tables, bore_tables, delta, clearance, with_bores, out,
-                     part * samples // parts, (part + 1) * samples // parts)  # fmt: skip
-    return out
-
-
-@njit(cache=True)
-def solve_samples_serial(tables, bore_tables, delta, clearance, with_bores):
-    """:func:`solve_samples` in this thread (for worker processes, which are the parallelism there)."""
-    out = np.full((delta.shape[0], 7), np.nan)
-    _solve_range(tables, bore_tables, delta, clearance, with_bores, out, 0, delta.shape[0])
-    return out

@@ -23,18 +23,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import contact
 from .geometry import Drive
+from .threads import in_slices
 
 ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
 
 _ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
 _MAX_ITER = 200
-_PARALLEL_CONTACTS = 200_000  # contacts of one envelope worth this process's threads
+_SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
 
 
 class SolverError(RuntimeError):
@@ -217,8 +217,8 @@ def flank_contact(
     rotation, rate = np.empty(delta.size), np.empty(delta.size)
     contact.flanks(
         float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
-        np.ascontiguousarray(input_angle, dtype=float).ravel(), np.ascontiguousarray(pin, dtype=np.int64).ravel(),
-        np.ascontiguousarray(delta, dtype=float).ravel(), rotation, rate,
+        np.require(input_angle, float, ["C", "W"]).ravel(), np.require(pin, np.int64, ["C", "W"]).ravel(),
+        np.require(delta, float, ["C", "W"]).ravel(), rotation, rate,
     )  # fmt: skip
     return _Contact(rotation.reshape(shape), rate.reshape(shape))
 
@@ -243,19 +243,17 @@ def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndar
         Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
     """
     s = profile_error.shape[0]
-    angles = np.ascontiguousarray(np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1])))
+    angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
+    angles = np.require(angles, None, ["C", "W"])
     rotation = np.empty(angles.shape)
     rate = np.empty(angles.shape)
     carrier = np.empty(angles.shape, dtype=np.int64)
     arguments = (
         float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction), angles,
-        np.ascontiguousarray(profile_error, dtype=float), rotation, rate, carrier,
+        np.require(profile_error, float, ["C", "W"]), rotation, rate, carrier,
     )  # fmt: skip
-    threads = numba.get_num_threads()
-    if threads > 1 and s > 1 and angles.size * drive.ring_pins >= _PARALLEL_CONTACTS:
-        contact.envelope_parallel(*arguments, 4 * threads)
-    else:  # a thread start costs more than a few thousand contacts
-        contact.envelope(*arguments, 0, s)
+    # A thread start costs more than a few thousand contacts: slices of at least so many cases.
+    in_slices(lambda first, last: contact.envelope(*arguments, first, last), s, _SLICE_CONTACTS // angles.size + 1)
     if not np.all(np.isfinite(rotation)):
         raise SolverError("no ring pin touches the disc at some input angle: the profile error is too large")
     return _Envelope(rotation, rate, carrier)

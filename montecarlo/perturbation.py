@@ -27,12 +27,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import fastpath
 from .geometry import Drive
 from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, _valley, contact_lobe, flank_contact, solve
+from .threads import in_slices
 
 _NODES = 14  # Chebyshev nodes of each fit
 _DEGREE = 8  # polynomial degree in x
@@ -426,10 +426,15 @@ class PerturbationSolver:
         else:
             bore_tables = _NO_BORES
         arrays = (self.packed, bore_tables, np.ascontiguousarray(delta), np.ascontiguousarray(clearance), bores)
+        out = np.full((s, 7), np.nan)
+
+        def part(first: int, last: int) -> None:
+            fastpath.solve_range(*arrays, out, fastpath.FIRST + first, fastpath.FIRST + last)
+
         if self.parallel:
-            out = fastpath.solve_samples(*arrays, 8 * numba.get_num_threads())
+            in_slices(part, s)
         else:
-            out = fastpath.solve_samples_serial(*arrays)
+            part(0, s)
         deviation, te_max, te_min, play, phi0, phib, status = out.T
         doubtful = status != fastpath.OK
         result = {

@@ -210,6 +210,10 @@ def _solve_chunk(study: Study, chunk: Chunk, parallel: bool = False, exact: bool
     """One chunk with this process's fast solver: across its threads (``parallel``, for the
     serial path), or in one thread in a worker process (pool or Dask), where the workers
     are the parallelism. ``exact``: every sample through the exact solver instead."""
+    if not parallel:  # a worker process: one thread for every kernel
+        import numba
+
+        numba.set_num_threads(1)
     if exact:
         return run_chunk(study, None, chunk)
     solver = _solver_of(study)
