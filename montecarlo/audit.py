@@ -39,7 +39,7 @@ from statsmodels.stats.proportion import proportion_confint
 
 from .engine import passes
 from .errors import AuditStopped
-from .kinematics import solve
+from .kinematics import SolverError, solve
 from .sampling import audit_generator
 from .study import Study
 
@@ -130,9 +130,22 @@ def can_decide(study: Study, passed: np.ndarray, near: np.ndarray) -> bool:
 
 
 def solve_exactly(study: Study, profile: np.ndarray, bore: np.ndarray | None) -> dict[str, np.ndarray]:
-    """The exact solver's figures of samples ``(S, z1)`` and bore errors ``(S, N_cs)`` [mm]."""
-    exact = solve(study.drive, profile, bore)
-    return {name: getattr(exact, name) for name in COMPARED}
+    """The exact solver's figures of samples ``(S, z1)`` and bore errors ``(S, N_cs)`` [mm].
+
+    A sample the exact solver cannot solve (:class:`montecarlo.kinematics.SolverError`)
+    gets NaN figures and ``solved`` False: the audit counts it and keeps its fast figures,
+    the rest of the batch is not lost.
+    """
+    try:
+        exact = solve(study.drive, profile, bore)
+        return {**{name: getattr(exact, name) for name in COMPARED}, "solved": np.ones(len(profile), bool)}
+    except SolverError:
+        if len(profile) == 1:
+            return {**{name: np.full(1, np.nan) for name in COMPARED}, "solved": np.zeros(1, bool)}
+    parts = [
+        solve_exactly(study, profile[i : i + 1], None if bore is None else bore[i : i + 1]) for i in range(len(profile))
+    ]
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
 
 
 def relative_difference(fast: np.ndarray, exact: np.ndarray) -> np.ndarray:
@@ -218,6 +231,7 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
         "random": RANDOM,
         "tolerance_relative": dict(TOLERANCE),
         "tip_events": int(compared["tip_event"].sum()) if n else 0,
+        "exact_failed": int((~compared["exact_solved"]).sum()) if "exact_solved" in compared else 0,
         "disagreements": len(wrong),
         "corrected": len(wrong),
         "verdicts_changed": flipped,

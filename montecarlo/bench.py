@@ -117,6 +117,49 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 64, run_sample
     }  # fmt: skip
 
 
+def bench_tip_events(samples: int = 2000, seed: int = 5) -> list[dict]:
+    """How often the fast path and the exact solver disagree on tip events.
+
+    The Table 1 drive at IT6/IT7 and IT7/IT7 with a different error on every tooth and
+    bore: ``samples`` samples each through the fast path, and the tip events among them
+    (rigid fluctuation of 50 % or more, :data:`montecarlo.audit.TIP_EVENT`) through the
+    exact solver, compared as the run-time audit compares them (:func:`montecarlo.audit.compare`).
+    """
+    import numpy as np
+    import pandas as pd
+
+    from . import audit
+    from .engine import fast_solver
+    from .sampling import BLOCK, block_generator, draw_block
+
+    study = bench_study(samples)
+    solver = fast_solver(study.replace(profile_grades=(6, 7), bore_grades=(6, 7)))
+    rows = []
+    for grades in ((6, 7), (7, 7)):
+        pz, bz = study.zones(*grades)
+        blocks = [
+            draw_block(block_generator(seed, *grades, b), BLOCK, 43, 8, pz, bz, study.profile_distribution,
+                       study.bore_distribution)
+            for b in range(-(-samples // BLOCK))
+        ]  # fmt: skip
+        profile = np.concatenate([b.profile for b in blocks])[:samples]
+        bore = np.concatenate([b.bore for b in blocks])[:samples]
+        fast = solver.solve(profile, bore)
+        tip = np.flatnonzero(fast["fluctuation_percent"] >= audit.TIP_EVENT)
+        exact = audit.solve_exactly(study, profile[tip], bore[tip])
+        frame = pd.DataFrame({"profile_grade": grades[0], "bore_grade": grades[1], "sample": tip, "reason": "tip"})
+        for name in audit.COMPARED:
+            frame[name], frame[f"exact_{name}"] = fast[name][tip], exact[name]
+        compared = audit.compare(frame)
+        rows.append({
+            "grades": grades, "samples": samples, "tip_events": int(tip.size),
+            "disagreements": int(compared["disagrees"].sum()),
+            "exact_tip_events": int((exact["fluctuation_percent"] >= audit.TIP_EVENT).sum()),
+            **{f"largest_{m}": float(np.nanmax(compared[f"difference_{m}"], initial=0.0)) for m in audit.COMPARED},
+        })  # fmt: skip
+    return rows
+
+
 def bench_study(samples: int):
     """The benchmark study: Table 1 drive, IT7/IT7, uniform and fully per-tooth errors."""
     from .reproduce import table1_drive

@@ -375,6 +375,17 @@ def _bench(args: argparse.Namespace) -> int:
         f"one engine chunk of {mc['run_samples']:,} samples (sampling included): "
         f"{mc['run_samples_per_s']:,.0f} samples/s"
     )
+    from .bench import bench_tip_events
+
+    for row in bench_tip_events():
+        pg, bg = row["grades"]
+        print(
+            f"tip events, IT{pg}/IT{bg}: {row['tip_events']} of {row['samples']:,} fully per-tooth samples "
+            f"(fluctuation ≥ 50 %; {row['exact_tip_events']} by the exact solver too); {row['disagreements']} "
+            f"disagree beyond the audit's tolerance; largest relative difference lost motion "
+            f"{row['largest_lost_motion_arcmin']:.1e}, TE {row['largest_te_pp_arcsec']:.1e}, φ0 "
+            f"{row['largest_phi0_rad']:.1e}, Δφ {row['largest_dphi_rad']:.1e}"
+        )
 
     def say(line: str) -> None:
         print(f"  {line}", file=sys.stderr)

@@ -334,7 +334,9 @@ def _locate_switches(
             everyone = pin_contact(drive, where[:, None], pins, profile_error, case[:, None], direction).rotation
             extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
             ok &= np.isfinite(carrier.rotation)
-            ok &= direction * (carrier.rotation - extreme) <= 1e-13 + 1e-9 * np.abs(carrier.rotation)
+            # λ of a contact that has just appeared at a lobe tip is round-off to ~1e-12 rad
+            # (the flank's radius is stationary there): a third pin must be lower by more.
+            ok &= direction * (carrier.rotation - extreme) <= 1e-11 + 1e-9 * np.abs(carrier.rotation)
         peak = np.maximum(cp.rotation, cq.rotation) if direction > 0 else np.minimum(cp.rotation, cq.rotation)
         found.append((case[ok], phi[ok], peak[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
         if ok.all():

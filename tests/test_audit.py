@@ -196,3 +196,23 @@ def test_a_run_that_disagrees_everywhere_stops_keeps_its_chunks_and_runs_exactly
     assert provenance["audit"]["solver"] == "exact"
     samples = pd.read_parquet(out / "small" / "samples.parquet")
     assert samples["exact"].all()
+
+
+def test_a_sample_the_exact_solver_cannot_solve_keeps_its_fast_figures(small, monkeypatch):
+    from montecarlo.kinematics import SolverError
+
+    real = audit.solve
+
+    def fails_on_the_second(drive, profile, bore):
+        if any(np.array_equal(row, second) for row in profile):  # a batch holding it fails whole
+            raise SolverError("a switch that does not settle")
+        return real(drive, profile, bore)
+
+    rng = np.random.default_rng(2)
+    profile = rng.uniform(0, 0.004, (3, small.drive.z1))
+    bore = rng.uniform(0, 0.005, (3, small.drive.output.output_pins))
+    second = profile[1]
+    monkeypatch.setattr(audit, "solve", fails_on_the_second)
+    exact = audit.solve_exactly(small, profile, bore)
+    assert exact["solved"].tolist() == [True, False, True]
+    assert np.isnan(exact["lost_motion_arcmin"][1]) and np.isfinite(exact["lost_motion_arcmin"][[0, 2]]).all()

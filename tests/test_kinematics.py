@@ -299,3 +299,13 @@ def test_transmission_error_is_finite_where_a_tip_contact_appears_at_a_switch():
     assert np.isfinite(result.te_pp_arcsec[0])
     assert result.fluctuation_percent[0] >= 50  # a tip event
     assert 10 < result.te_pp_arcsec[0] < 20  # the fast path's 14.37 arcsec
+
+
+def test_switch_onto_a_contact_that_has_just_appeared_at_a_lobe_tip():
+    # Seed 9, IT6/IT7, sample 9022 (found by the tip-event sweep): pin 34's contact
+    # appears at a lobe tip and crosses pin 28's at once; there its λ is round-off to
+    # ~2e-12 rad, and a carrier check to 1e-13 rad could never separate the switch.
+    drive, profile, bore = _bench_sample(9, 6, 7, 9022)
+    result = solve(drive, profile, bore)
+    assert result.fluctuation_percent[0] >= 50  # a tip event
+    np.testing.assert_allclose(result.lost_motion_arcmin, 1.15981593, rtol=1e-6)  # the previous release's value
