@@ -403,29 +403,27 @@ def process_tree(root: int) -> list[int]:
     return tree
 
 
-def rss_kib(pid: int) -> int:
-    """Resident memory of one process [KiB] (``VmRSS``; 0 for a gone or zombie process)."""
+def _proc_kib(path: str, field: str) -> int:
+    """The ``field`` line of a ``/proc`` file [KiB]; 0 where the process is gone or it is unreadable."""
     try:
-        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as status:
-            for line in status:
-                if line.startswith("VmRSS:"):
+        with open(path, encoding="ascii", errors="replace") as lines:
+            for line in lines:
+                if line.startswith(field):
                     return int(line.split()[1])
     except OSError:
         pass
     return 0
+
+
+def rss_kib(pid: int) -> int:
+    """Resident memory of one process [KiB] (``VmRSS``; 0 for a gone or zombie process)."""
+    return _proc_kib(f"/proc/{pid}/status", "VmRSS:")
 
 
 def pss_kib(pid: int) -> int:
     """Proportional resident memory of one process [KiB] (``Pss`` of ``smaps_rollup``: each
     shared page divided among the processes sharing it; 0 where unreadable)."""
-    try:
-        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii", errors="replace") as rollup:
-            for line in rollup:
-                if line.startswith("Pss:"):
-                    return int(line.split()[1])
-    except OSError:
-        pass
-    return 0
+    return _proc_kib(f"/proc/{pid}/smaps_rollup", "Pss:")
 
 
 def _command_line(pid: int) -> str:

@@ -42,6 +42,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from . import contact
+
 LEVELS = 64  # profile-error (and clearance) levels of the block bounds
 BLOCK_STEPS = 16  # grid steps per block
 MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
@@ -258,106 +260,16 @@ def _envelope_at(contacts, slot_of, geometry, d, slot, hidden, delta, phi, h, co
 
 
 @njit(cache=True)
-def _curve(geometry, theta, delta):
-    """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` as (x, y) pairs (MODEL.md §2)."""
-    n, r, e = geometry[1], geometry[2], geometry[3]
-    ca, sa = r * math.cos(theta), r * math.sin(theta)
-    cb, sb = e * math.cos(n * theta), e * math.sin(n * theta)
-    dx, dy = -(sa - n * sb), ca - n * cb  # i (a − N b)
-    ddx, ddy = -(ca - n * n * cb), -(sa - n * n * sb)
-    speed = math.sqrt(dx * dx + dy * dy)
-    along = (dx * ddx + dy * ddy) / speed**3
-    ux, uy = ddx / speed - dx * along, ddy / speed - dy * along
-    # n = −i dC/|dC|, dn/dθ = −i (ddC/|dC| − dC (dC·ddC)/|dC|³)
-    return ca - cb - delta * dy / speed, sa - sb + delta * dx / speed, dx - delta * uy, dy + delta * ux
-
-
-@njit(cache=True)
 def exact_contact(geometry, d, phi, pin, delta, start):
-    """Exact contact of ring pin ``pin`` at input angle ``phi`` on its lobe (the scalar form
-    of :func:`montecarlo.kinematics.flank_contact`): ``μ``, ``dμ/dφ1``, exists, and the
-    contact's curve parameter ``θ`` (a good ``start`` for a nearby input angle)."""
+    """The exact contact of ring pin ``pin`` at input angle ``phi`` on its lobe, as ``μ``
+    (:func:`montecarlo.contact.flank`, the one the exact solver uses): ``μ``, ``dμ/dφ1``,
+    exists, and the contact's curve parameter ``θ`` (a good ``start`` for a nearby input
+    angle, or NaN)."""
     z1, n, r, e = geometry[0], geometry[1], geometry[2], geometry[3]
-    pin_angle = 2.0 * math.pi * pin / n
-    nominal = pin_angle + phi / z1
-    valley = round(nominal * z1 / (2.0 * math.pi))
-    offset = nominal - 2.0 * math.pi * valley / z1
-    root = 2.0 * math.pi * valley / z1
-    half = math.pi / z1
-    z = int(z1)
-    lobe = int((valley - 1) % z) if d == 0 else int(valley % z)
-    err = delta[lobe]
-    if d == 0:
-        lo, hi, theta = root - half, root, root - abs(offset)
-    else:
-        lo, hi, theta = root, root + half, root + abs(offset)
-    own = offset < 0.0 if d == 0 else offset > 0.0
-    if own and err == 0.0:  # the conjugate contact, exactly (a 0/0 quotient near roots)
-        return 0.0, 0.0, True, theta
-    cx, cy = e * math.cos(phi), e * math.sin(phi)
-    vx, vy = r * math.cos(pin_angle) - cx, r * math.sin(pin_angle) - cy
-    rho2 = vx * vx + vy * vy
-    # Plain Newton first: |Γ| is monotone along a flank, so a root inside it is the contact.
-    left, right = min(lo, hi), max(lo, hi)
-    guess = start if left <= start <= right else theta
-    for _ in range(8):
-        gx, gy, dgx, dgy = _curve(geometry, guess, err)
-        df = 2.0 * (gx * dgx + gy * dgy)
-        if df == 0.0:
-            break
-        step = (gx * gx + gy * gy - rho2) / df
-        guess -= step
-        if not left <= guess <= right:
-            break
-        if abs(step) <= 1e-10:  # the next step would be below 1e-18
-            return _contact_at(geometry, d, phi, guess, err, vx, vy, cx, cy, rho2)
-    # Safeguarded: does the flank reach the pin at all, then Newton with bisection.
-    gx, gy, _, _ = _curve(geometry, lo, err)
-    f_lo = gx * gx + gy * gy - rho2
-    gx, gy, _, _ = _curve(geometry, hi, err)
-    f_hi = gx * gx + gy * gy - rho2
-    if f_lo * f_hi > 0.0:
-        return np.inf, 0.0, False, theta
-    if f_lo == 0.0:
-        theta = lo
-    elif f_hi == 0.0:
-        theta = hi
-    else:
-        xl, xh = (lo, hi) if f_lo < 0.0 else (hi, lo)  # f(xl) < 0 < f(xh)
-        previous = abs(hi - lo)
-        theta = min(max(theta, left), right)
-        for _ in range(100):
-            gx, gy, dgx, dgy = _curve(geometry, theta, err)
-            f = gx * gx + gy * gy - rho2
-            df = 2.0 * (gx * dgx + gy * dgy)
-            if f < 0.0:
-                xl = theta
-            else:
-                xh = theta
-            new = theta - f / df if df != 0.0 else np.nan
-            if not (math.isfinite(new) and (new - xl) * (new - xh) <= 0.0 and abs(new - theta) <= 0.5 * previous):
-                new = 0.5 * (xl + xh)
-            previous = abs(new - theta)
-            theta = new
-            if previous <= 1e-13 or abs(xh - xl) <= 1e-13 or f == 0.0:
-                break
-    return _contact_at(geometry, d, phi, theta, err, vx, vy, cx, cy, rho2)
-
-
-@njit(cache=True)
-def _contact_at(geometry, d, phi, theta, err, vx, vy, cx, cy, rho2):
-    """``μ`` and its rate for the contact at curve parameter ``theta``."""
-    z1 = geometry[0]
-    gx, gy, dgx, dgy = _curve(geometry, theta, err)
-    px, py = vx * gx + vy * gy, vy * gx - vx * gy  # v · conj(Γ)
-    c, s = math.cos(phi / z1), math.sin(phi / z1)
-    rotation = math.atan2(px * s + py * c, px * c - py * s)  # angle(v · conj(Γ) · e^{iφ/z1})
-    dvx, dvy = cy, -cx  # dv/dφ1 = −i · centre
-    denominator = gx * dgx + gy * dgy
-    dtheta = (vx * dvx + vy * dvy) / denominator if denominator != 0.0 else 1.0 / z1
-    rate = (vx * dvy - vy * dvx) / rho2 - (gx * dgy - gy * dgx) / (gx * gx + gy * gy) * dtheta + 1.0 / z1
-    sign = 1.0 if d == 0 else -1.0
-    return sign * rotation, sign * rate, True, theta
+    direction = 1 if d == 0 else -1
+    lobe = contact.lobe(z1, n, direction, phi, pin)
+    rotation, rate, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, pin, delta[lobe], start)
+    return direction * rotation, direction * rate, exists, theta
 
 
 @njit(cache=True)
