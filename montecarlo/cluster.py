@@ -86,20 +86,20 @@ def client(scheduler: str | None = None, workers: int = 2, say: Callable[[str], 
         c.close()
 
 
-def run_chunks(c, task: Callable, study, chunks: Sequence[Chunk], on_result: Callable[[Chunk, tuple], None]) -> None:
+def run_chunks(
+    c, task: Callable, study, chunks: Sequence[Chunk], on_result: Callable[[Chunk, tuple], None], digest: str
+) -> None:
     """Submit one task per chunk and hand each result to ``on_result`` as it completes.
 
-    Task keys name the study's inputs and the chunk, so a resubmitted run shares the tasks
-    of one still on the cluster instead of computing them twice.
+    Task keys name the study's inputs (``digest``, the run's identity) and the chunk, so a
+    resubmitted run shares the tasks of one still on the cluster instead of computing them
+    twice.
     """
     from distributed import as_completed
 
-    from .runner import inputs_digest
-
-    digest = inputs_digest(study)[:12]
     futures = {}
     for chunk in chunks:
-        future = c.submit(task, study, chunk, key=f"montecarlo-{study.name}-{digest}-{chunk.key}")
+        future = c.submit(task, study, chunk, key=f"montecarlo-{study.name}-{digest[:12]}-{chunk.key}")
         futures[future] = chunk
     for future in as_completed(futures):
         on_result(futures[future], future.result())

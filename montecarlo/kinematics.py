@@ -147,7 +147,7 @@ class _Contact:
     rate: np.ndarray
 
 
-def _valley(drive: Drive, input_angle: np.ndarray, pin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def nearest_valley(drive: Drive, input_angle: np.ndarray, pin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest lobe root of each pin's nominal contact: its index and ``θ_k − root`` [rad]."""
     theta_nominal = 2 * np.pi * pin / drive.ring_pins + input_angle / drive.z1
     valley = np.rint(theta_nominal * drive.z1 / (2 * np.pi))
@@ -161,7 +161,7 @@ def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, directi
     before that root blocks the lag direction (+1), the rising flank of the lobe after
     it the lead direction (−1) (MODEL.md §2 lobe numbering).
     """
-    valley, _ = _valley(drive, input_angle, pin)
+    valley, _ = nearest_valley(drive, input_angle, pin)
     return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import fastpath
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, _valley, contact_lobe, flank_contact, solve
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, contact_lobe, flank_contact, nearest_valley, solve
 from .threads import in_slices
 
 _NODES = 14  # Chebyshev nodes of each fit
@@ -180,7 +180,7 @@ class PerturbationSolver:
         # the contact ends at δ_tip like a square root: there x = sqrt(1 − δ/δ_tip).
         r, e, z1 = drive.pin_circle_radius, drive.eccentricity, drive.z1
         c = r * e * z1 * z1 / (2 * (r - e))
-        _, offset = _valley(drive, angle, pin)
+        _, offset = nearest_valley(drive, angle, pin)
         tip = tip_gap < 2 * limit
         alpha = np.where(tip, 1.0, offset**2)
         beta = np.where(tip, -1.0 / tip_gap, 1.0 / c)

@@ -22,7 +22,7 @@ import pandas as pd
 from markupsafe import Markup
 
 from .errors import InputError
-from .runner import _atomic_write, write_text
+from .runner import atomic_write, write_text
 
 log = logging.getLogger("montecarlo")
 LIMIT_COLOUR, FOCUS_COLOUR = "#b71c1c", "#1b5e20"
@@ -402,7 +402,7 @@ def write_pdf(html: str, target: Path) -> bool:
     logging.getLogger("fontTools").setLevel(logging.ERROR)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        _atomic_write(target, lambda p: weasyprint.HTML(string=html, base_url=str(target.parent)).write_pdf(p))
+        atomic_write(target, lambda p: weasyprint.HTML(string=html, base_url=str(target.parent)).write_pdf(p))
     return True
 
 

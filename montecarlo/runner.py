@@ -58,7 +58,7 @@ class RunRefused(InputError):
     """The run folder is locked by another run, or holds a complete run (without force)."""
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
@@ -73,12 +73,12 @@ def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
 
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically."""
-    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> None:
     """Write a Parquet file atomically."""
-    _atomic_write(path, lambda p: frame.to_parquet(p, index=False))
+    atomic_write(path, lambda p: frame.to_parquet(p, index=False))
 
 
 def write_samples(path: Path, frame: pd.DataFrame) -> None:
@@ -98,7 +98,7 @@ def write_samples(path: Path, frame: pd.DataFrame) -> None:
             else pa.array([[] for _ in range(len(frame))], pa.list_(pa.float64()))
         )
         table = table.add_column(position, name, column)
-    _atomic_write(path, lambda p: pq.write_table(table, p))
+    atomic_write(path, lambda p: pq.write_table(table, p))
 
 
 class Lock:
@@ -234,7 +234,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
         from .cluster import client, run_chunks
 
         with client(scheduler, say=say) as c:
-            yield lambda chunks, on_result: run_chunks(c, task, study, chunks, on_result)
+            yield lambda chunks, on_result: run_chunks(c, task, study, chunks, on_result, inputs_digest(study))
         return
 
     def compute(chunks: list[Chunk], on_result) -> None:
@@ -245,7 +245,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                 from .cluster import client, run_chunks
 
                 with client(None, workers, say=say) as c:
-                    run_chunks(c, task, study, chunks, on_result)
+                    run_chunks(c, task, study, chunks, on_result, inputs_digest(study))
                 return
             # At most two chunks per worker in flight, taken in plan order: memory stays
             # bounded by the chunk size however many samples the study has.
@@ -553,7 +553,7 @@ def _gather(
             if writer is not None:
                 writer.close()
 
-    _atomic_write(target, write)
+    atomic_write(target, write)
     return pd.concat(metrics, ignore_index=True)
 
 
