@@ -30,6 +30,7 @@ from .sampling import BLOCK, SAMPLING_METHODS, Distribution, read_fractions
 from .tolerances import ToleranceError, bore_zone, grade_name, profile_zone
 
 MAX_SAMPLES = 10_000_000
+MAX_COST = 1e9  # a relative cost; sums and quotes of such numbers stay finite
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 _KEYS = {
@@ -360,16 +361,33 @@ def _distribution(
 
 
 def _costs(reader: _Reader, table: dict, key: str, grades: tuple[int, ...]) -> dict[int, float]:
+    """The relative cost of every swept grade: the study's table, which must then cover
+    every grade it sweeps, or the default rule for all (:func:`default_cost`)."""
     given = table.get(key, {})
     if not isinstance(given, dict):
         raise reader.fail(f"cost.{key}", "must be a table of grade = cost, e.g. IT7 = 2.0")
-    costs = {grade: default_cost(grade) for grade in grades}
+    if not given:
+        return {grade: default_cost(grade) for grade in grades}
+    costs: dict[int, float] = {}
     for name, value in given.items():
         try:
             grade = int(grade_name(name)[2:])
         except (ToleranceError, ValueError):
             raise reader.fail(f"cost.{key}.{name}", "is not an IT grade") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        if grade in costs:
+            raise reader.fail(f"cost.{key}.{name}", f"names IT{grade} a second time")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise reader.fail(f"cost.{key}.{name}", f"must be a positive number, got {value!r}")
+        if not 0 < value <= MAX_COST:
+            raise reader.fail(
+                f"cost.{key}.{name}", f"must be a relative cost above 0 and at most {MAX_COST:g}, got {value!r}"
+            )
         costs[grade] = float(value)
+    missing = [f"IT{g}" for g in grades if g not in costs]
+    if missing:
+        raise reader.fail(
+            f"cost.{key}",
+            f"gives no cost for {', '.join(missing)} (swept in tolerances.{key}_grades): give every swept grade "
+            "a cost, or leave the table out for the default rule",
+        )
     return {grade: costs[grade] for grade in grades}

@@ -45,6 +45,10 @@ BAD = [
     ("[study]", "[study\n", "not valid TOML"),
     ('distribution = "uniform"', 'distribution = "uniform"\nsampling = "halton"', "tolerances.sampling"),
     ('distribution = "uniform"', 'distribution = "uniform"\nsampling = "sobol"', "study.samples"),  # 600 < 2 blocks
+    # A cost table covers every swept grade or none (issue 16): IT6 would get the default.
+    ("confidence = 0.95", "confidence = 0.95\n[cost]\nprofile = { IT8 = 1.0 }", "cost.profile: gives no cost for IT6"),
+    ("confidence = 0.95", "confidence = 0.95\n[cost]\nprofile = { IT6 = 1e308, IT8 = 1.0 }", "cost.profile.IT6"),
+    ("confidence = 0.95", 'confidence = 0.95\n[cost]\nprofile = { IT6 = 3, "6" = 1, IT8 = 1 }', "second time"),
 ]
 
 
