@@ -102,43 +102,38 @@ def write_samples(path: Path, frame: pd.DataFrame) -> None:
 
 
 class Lock:
-    """An exclusive lock file holding the PID; a lock left by a dead process is taken over."""
+    """The run folder's lock: an exclusive ``flock`` on its lock file.
+
+    The operating system releases it when the holder's process ends, however it ends
+    (``kill -9``, a container's PID 1 going away), so no stale lock is left behind and
+    no process's liveness has to be guessed; two runs that start at the same instant
+    cannot both take it. The file stays (it holds the last holder's PID, for people);
+    removing it could let two runs lock two different files of one name.
+    """
 
     def __init__(self, path: Path):
         self.path = path
+        self._fd: int | None = None
 
     def __enter__(self) -> Lock:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                if self._holder_alive():
-                    raise RunRefused(f"{self.path.parent}: another run is in progress (lock {self.path})") from None
-                self.path.unlink(missing_ok=True)  # stale: its process is gone
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
-            return self
-        raise RunRefused(f"{self.path.parent}: could not take the lock {self.path}")
+        import fcntl
 
-    def _holder_alive(self) -> bool:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
         try:
-            pid = int(self.path.read_text().strip())
-        except (OSError, ValueError):
-            return False
-        if pid == os.getpid():
-            return True
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RunRefused(f"{self.path.parent}: another run is in progress (lock {self.path})") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+        return self
 
     def __exit__(self, *exc) -> None:
-        self.path.unlink(missing_ok=True)
+        if self._fd is not None:
+            os.close(self._fd)  # closing the only descriptor releases the lock
+            self._fd = None
 
 
 def git_commit() -> str | None:

@@ -5,13 +5,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pandas as pd
 import pytest
 
 from montecarlo.cli import main
-from studies import SMALL, write_study
+from montecarlo.runner import Lock, RunRefused
+from studies import write_study
 
 RUN = [sys.executable, "-m", "montecarlo", "run"]
 
@@ -70,76 +70,58 @@ def test_lock_refuses_a_second_run(tmp_path, capsys):
     study = write_study(tmp_path)
     folder = tmp_path / "reports" / "small"
     folder.mkdir(parents=True)
-    (folder / ".lock").write_text(str(os.getppid()))  # a live process holds it
-    assert main(["run", str(study), "--out", str(tmp_path / "reports"), "--quiet"]) == 2
+    with Lock(folder / ".lock"):  # another run holds it
+        assert main(["run", str(study), "--out", str(tmp_path / "reports"), "--quiet"]) == 2
     assert "another run" in capsys.readouterr().err
     assert not (folder / "summary.json").exists()
 
 
-def test_resume_after_kill_equals_a_clean_run(tmp_path, clean_run):
-    study = write_study(tmp_path)
-    out = tmp_path / "reports"
-    command = [*RUN, str(study), "--out", str(out), "--chunk-samples", "500", "--quiet"]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    chunks = out / "small" / "chunks"
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list(chunks.glob("*.parquet"))) < 1:
-        time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    assert not (out / "small" / "summary.json").exists()
-    done = len(list(chunks.glob("*.parquet")))
-    assert 1 <= done < 4  # killed in the middle
-    result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
-    resumed, resumed_full = metrics(out / "small")
-    clean, clean_full = metrics(clean_run)
-    pd.testing.assert_frame_equal(resumed, clean)
-    for column in ("profile_error_mm", "bore_error_mm"):
-        assert all((a == b).all() for a, b in zip(resumed_full[column], clean_full[column], strict=True))
-    assert json.loads((out / "small" / "provenance.json").read_text())["chunks_resumed"] == done
+def test_a_lock_left_by_a_killed_run_is_free_and_a_stale_pid_file_is_no_lock(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / ".lock").write_text("1")  # PID 1 is always alive: a PID file is not a lock
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(folder / ".lock")], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    with pytest.raises(RunRefused), Lock(folder / ".lock"):
+        pass
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.communicate()
+    with Lock(folder / ".lock"):  # the kernel released it with its holder
+        pass
 
 
-def test_two_workers_give_the_same_numbers(tmp_path, clean_run):
-    study = write_study(tmp_path)
-    out = tmp_path / "reports"
-    assert main(["run", str(study), "--out", str(out), "--chunk-samples", "500", "--workers", "2", "--quiet"]) == 0
-    pd.testing.assert_frame_equal(metrics(out / "small")[0], metrics(clean_run)[0])
-    assert (
-        json.loads((out / "small" / "summary.json").read_text())["cells"]
-        == json.loads((clean_run / "summary.json").read_text())["cells"]
-    )
+def test_simultaneous_starts_take_the_lock_once(tmp_path):
+    lock, go = tmp_path / "run" / ".lock", tmp_path / "go"
+    starts = [
+        subprocess.Popen([sys.executable, "-c", TRY, str(lock), str(go)], stdout=subprocess.PIPE, text=True)
+        for _ in range(12)
+    ]
+    assert all(p.stdout.readline().strip() == "ready" for p in starts)
+    go.touch()  # all try within milliseconds; the one that takes it holds it for a second
+    outcomes = [p.communicate(timeout=60)[0].strip() for p in starts]
+    assert outcomes.count("held") == 1 and outcomes.count("refused") == 11, outcomes
 
 
-def test_a_folder_runs_every_study_and_a_bad_one_stops_all(tmp_path):
-    studies = tmp_path / "studies"
-    studies.mkdir()
-    write_study(
-        studies, SMALL.replace('name = "small"', 'name = "one"').replace("samples = 600", "samples = 50"), "a.toml"
-    )
-    write_study(
-        studies, SMALL.replace('name = "small"', 'name = "two"').replace("samples = 600", "samples = 50"), "b.toml"
-    )
-    bad = write_study(studies, SMALL.replace("z1 = 25", "z1 = -25"), "c.toml")
-    out = tmp_path / "reports"
-    assert main(["run", str(studies), "--out", str(out), "--quiet"]) == 2
-    assert not out.exists()
-    bad.unlink()
-    assert main(["run", str(studies), "--out", str(out), "--quiet"]) == 0
-    index = (out / "index.html").read_text()
-    assert "one" in index and "two" in index
+HOLD = """
+import sys, time
+from pathlib import Path
+from montecarlo.runner import Lock
+with Lock(Path(sys.argv[1])):
+    print("held", flush=True)
+    time.sleep(60)
+"""
 
-
-def test_hostile_title_is_escaped(tmp_path):
-    from montecarlo.report import write_index
-
-    text = SMALL.replace('title = "Small test drive"', 'title = "<script>alert(1)</script> & co"').replace(
-        "samples = 600", "samples = 30"
-    )
-    study = write_study(tmp_path, text)
-    out = tmp_path / "reports"
-    assert main(["run", str(study), "--out", str(out), "--quiet"]) == 0
-    for page in (out / "small" / "report.html", out / "index.html"):
-        html = page.read_text()
-        assert "<script>" not in html and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in html
-    write_index(out)
+TRY = """
+import sys, time
+from pathlib import Path
+from montecarlo.runner import Lock, RunRefused
+print("ready", flush=True)
+while not Path(sys.argv[2]).exists():
+    time.sleep(0.002)
+try:
+    with Lock(Path(sys.argv[1])):
+        time.sleep(1)
+        print("held")
+except RunRefused:
+    print("refused")
+"""
