@@ -26,6 +26,7 @@ import numpy as np
 from .errors import InputError
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error, solve
+from .text import ENCODING, decimal
 
 MODULE_FORM = ("module_mm", "addendum_factor", "pin_factor")
 DIRECT_FORM = ("pin_circle_radius_mm", "eccentricity_mm", "pin_radius_mm")
@@ -67,11 +68,12 @@ class Case:
 
 
 def _number(path: Path, line: int, column: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise CaseError(f"{path}:{line}: column {column}: {text!r} is not a number") from None
-    if not math.isfinite(value):
+    value = decimal(text)
+    if value is None:  # float() would also take '3_0' (30), '١٢'
+        word = text.strip().lower().lstrip("+-")
+        kind = "a finite number" if word in ("nan", "inf", "infinity") else "a number"
+        raise CaseError(f"{path}:{line}: column {column}: {text!r} is not {kind}")
+    if not math.isfinite(value):  # an exponent past the range of a float
         raise CaseError(f"{path}:{line}: column {column}: {text!r} is not a finite number")
     return value
 
@@ -158,7 +160,7 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
     """
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as f:
+        with path.open(newline="", encoding=ENCODING) as f:
             reader = csv.DictReader(f)
             header = list(reader.fieldnames or [])
             if not header:
@@ -172,6 +174,12 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
             for row in reader:
                 if None in row:
                     raise CaseError(f"{path}:{reader.line_num}: more cells than columns in the header")
+                if any(value is None for value in row.values()):
+                    missing = next(column for column, value in row.items() if value is None)
+                    raise CaseError(
+                        f"{path}:{reader.line_num}: column {missing}: fewer cells than columns in the header "
+                        "(leave a cell empty with a comma)"
+                    )
                 cases.append(parse_case(path, reader.line_num, row))
     except (OSError, UnicodeDecodeError) as error:
         raise CaseError(f"{path}: cannot be read: {error}") from None

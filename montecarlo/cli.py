@@ -193,6 +193,8 @@ def _run(args: argparse.Namespace) -> int:
         require_dask()
     # Every study is read and checked before any is run: a typo stops the batch at once.
     studies = [load_study(path) for path in _study_files(args.studies)]
+    if args.samples is not None:
+        studies = [study.with_samples(args.samples) for study in studies]
     names = [s.name for s in studies]
     if len(set(names)) != len(names):
         from .study import StudyError
@@ -207,8 +209,6 @@ def _run(args: argparse.Namespace) -> int:
         log.setLevel(logging.INFO)
     missed = 0
     for study in studies:
-        if args.samples is not None:
-            study = study.replace(samples=args.samples)
         if args.seed is not None:
             study = study.replace(seed=args.seed)
         result = run_study(

@@ -53,13 +53,19 @@ def _positive_length(field: str, value: float) -> float:
     return value
 
 
-def _count(field: str, value: object, minimum: int) -> int:
+MAX_LOBES = 300  # the exact solver's work grows as z1²: z1 = 300 takes seconds a drive, 10^6 would take hours
+MAX_COUNT = 1000  # output pins
+
+
+def _count(field: str, value: object, minimum: int, maximum: int = MAX_COUNT) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)):
         raise GeometryError(field, f"must be a whole number, got {value!r}")
     if isinstance(value, float) and (not math.isfinite(value) or value != int(value)):
         raise GeometryError(field, f"must be a whole number, got {value!r}")
     if int(value) < minimum:
         raise GeometryError(field, f"must be at least {minimum}, got {int(value)}")
+    if int(value) > maximum:
+        raise GeometryError(field, f"must be at most {maximum}, got {int(value)}")
     return int(value)
 
 
@@ -132,7 +138,7 @@ class Drive:
     module: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "z1", _count("z1", self.z1, 3))
+        object.__setattr__(self, "z1", _count("z1", self.z1, 3, MAX_LOBES))
         for name in ("pin_circle_radius", "eccentricity", "pin_radius"):
             object.__setattr__(self, name, _positive_length(name, getattr(self, name)))
         self._validate()
@@ -161,7 +167,7 @@ class Drive:
         output : OutputMechanism or None
             Output pins and bores.
         """
-        z1 = _count("z1", z1, 3)
+        z1 = _count("z1", z1, 3, MAX_LOBES)
         module = _positive_length("module_mm", module)
         try:
             x = float(addendum_factor)

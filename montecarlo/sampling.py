@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc, truncnorm
 
+from .text import ENCODING, decimal
 from .tolerances import GRADES, grade_name
 
 BLOCK = 500
@@ -97,16 +98,17 @@ def read_fractions(path: str | Path) -> tuple[float, ...]:
     Each value is a measured deviation divided by the tolerance zone it was made to
     (``0`` at the lower limit, ``1`` at the upper).
     """
-    with Path(path).open(newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    if not rows or "fraction" not in rows[0]:
+    with Path(path).open(newline="", encoding=ENCODING) as f:
+        reader = csv.DictReader(f)
+        rows = [(reader.line_num, row) for row in reader]  # line numbers of the file, blank lines counted
+    if not rows or "fraction" not in rows[0][1]:
         raise ValueError(f"{path}: needs a header with a 'fraction' column")
     values = []
-    for line, row in enumerate(rows, start=2):
-        try:
-            values.append(float(row["fraction"]))
-        except (TypeError, ValueError):
-            raise ValueError(f"{path}:{line}: column fraction: {row['fraction']!r} is not a number") from None
+    for line, row in rows:
+        value = decimal(row["fraction"] or "")
+        if value is None:
+            raise ValueError(f"{path}:{line}: column fraction: {row['fraction']!r} is not a number")
+        values.append(value)
         if not 0.0 <= values[-1] <= 1.0:
             raise ValueError(f"{path}:{line}: column fraction: {values[-1]:g} is outside [0, 1]")
     return tuple(values)

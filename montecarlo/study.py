@@ -27,6 +27,7 @@ from .errors import InputError
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error
 from .sampling import BLOCK, SAMPLING_METHODS, Distribution, read_fractions
+from .text import ENCODING
 from .tolerances import ToleranceError, bore_zone, grade_name, profile_zone
 
 MAX_SAMPLES = 10_000_000
@@ -120,6 +121,25 @@ class Study:
 
         return replace(self, **changes)
 
+    def with_samples(self, samples: int, option: str = "--samples") -> Study:
+        """This study with ``samples`` per combination, checked as the file's value is."""
+        problem = samples_problem(self.sampling, samples)
+        if problem:
+            raise StudyError(f"{option}: {problem} ({self.path} samples with {self.sampling!r})")
+        return self.replace(samples=samples)
+
+
+def samples_problem(sampling: str, samples: int) -> str | None:
+    """Why ``samples`` per combination cannot be run with ``sampling``, or None."""
+    if not 1 <= samples <= MAX_SAMPLES:
+        return f"must be between 1 and {MAX_SAMPLES:,}, got {samples}"
+    if sampling == "sobol" and samples < 2 * BLOCK:
+        return (
+            f"sampling = 'sobol' needs at least {2 * BLOCK:,} samples (two scrambled blocks of {BLOCK}, "
+            f"whose spread is the error estimate), got {samples:,}"
+        )
+    return None
+
 
 class _Reader:
     def __init__(self, path: Path):
@@ -180,7 +200,7 @@ def load_study(path: str | Path) -> Study:
     path = Path(path)
     reader = _Reader(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding=ENCODING)
     except (OSError, UnicodeDecodeError) as error:
         raise StudyError(f"{path}: cannot be read: {error}") from None
     try:
@@ -256,12 +276,9 @@ def load_study(path: str | Path) -> Study:
     sampling = tol.get("sampling", "random")
     if sampling not in SAMPLING_METHODS:
         raise reader.fail("tolerances.sampling", f"must be one of {', '.join(SAMPLING_METHODS)}, got {sampling!r}")
-    if sampling == "sobol" and samples < 2 * BLOCK:
-        raise reader.fail(
-            "study.samples",
-            f"sampling = 'sobol' needs at least {2 * BLOCK:,} samples (two scrambled blocks of {BLOCK}, "
-            f"whose spread is the error estimate), got {samples:,}",
-        )
+    problem = samples_problem(sampling, samples)
+    if problem:
+        raise reader.fail("study.samples", problem)
 
     lim = data.get("limits", {})
     fluctuation = reader.number(lim, "limits", "fluctuation_percent", default=1.0)

@@ -65,6 +65,10 @@ BAD = [
     (["9,1,0.3,1,0.003,,,,,0.001"], 2, "bore_error_mm", "no output mechanism"),
     (["9,1,0.3,1,0.9,,,,,"], 2, "profile_error_mm", "eccentricity"),
     ([*GOOD_ROWS, "43,3,1.5,1,0.009,8,20,80,22.25,0.0045"], 5, "addendum_factor", "between 0 and 1"),
+    # Issue 16: a short row lost its output mechanism; '3_0' read as 30; no bound on z1.
+    (["43,3,0.25,1,0.009"], 2, "output_pins", "fewer cells than columns"),
+    (["43,3_0,0.25,1,0.009,8,20,80,22.25,0.0045"], 2, "module_mm", "not a number"),
+    (["1000000,3,0.25,1,0.009,,,,,"], 2, "z1", "at most 300"),
 ]
 
 
@@ -128,3 +132,43 @@ def test_reproduce_writes_every_cell(tmp_path, capsys):
     assert max(fluctuation) < 1.0 and max(dphi) < 0.05  # the issue's acceptance limits, in %
     out = capsys.readouterr().out
     assert "held back" in out and "largest relative error" in out
+
+
+def test_a_byte_order_mark_is_read_alike_in_every_text_file(tmp_path):
+    from montecarlo.sampling import read_fractions
+    from montecarlo.study import load_study
+    from studies import SMALL
+
+    cases = tmp_path / "cases.csv"
+    cases.write_text("\ufeff" + "\n".join([HEADER, GOOD_ROWS[0]]) + "\n", encoding="utf-8")
+    assert main(["evaluate", str(cases), "-o", str(tmp_path / "out.csv")]) == 0
+    study = tmp_path / "study.toml"
+    study.write_text("\ufeff" + SMALL, encoding="utf-8")
+    assert load_study(study).name == "small"
+    fractions = tmp_path / "fractions.csv"
+    fractions.write_text("\ufefffraction\n0.25\n\n0.5\n", encoding="utf-8")
+    assert read_fractions(fractions) == (0.25, 0.5)
+
+
+def test_empirical_csv_errors_name_the_line_of_the_file(tmp_path):
+    from montecarlo.sampling import read_fractions
+
+    fractions = tmp_path / "fractions.csv"
+    fractions.write_text("fraction\n0.25\n\n\n3_0\n", encoding="utf-8")  # blank lines 3 and 4
+    with pytest.raises(ValueError, match=r"fractions.csv:5: column fraction: '3_0' is not a number"):
+        read_fractions(fractions)
+
+
+def test_sobol_minimum_holds_for_samples_given_on_the_command_line(tmp_path, capsys):
+    from studies import SMALL
+
+    text = SMALL.replace("samples = 600", "samples = 1000").replace(
+        'distribution = "uniform"', 'distribution = "uniform"\nsampling = "sobol"'
+    )
+    study = tmp_path / "sobol.toml"
+    study.write_text(text, encoding="utf-8")
+    out = tmp_path / "reports"
+    assert main(["run", str(study), "--out", str(out), "--samples", "50", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--samples" in err and "1,000" in err
+    assert not out.exists()
