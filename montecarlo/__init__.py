@@ -1,6 +1,6 @@
 """montecarlo: tolerance grades for cycloidal drives, from an exact kinematic model.
 
-The kinematic model is MODEL.md's; the seed paper is Csobán (2022), J Robot Auto Res
+The model is described in docs/model.md; the seed paper is Csobán (2022), J Robot Auto Res
 3(3), 308–315.
 """
 

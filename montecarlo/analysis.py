@@ -171,7 +171,7 @@ def fluctuation_grid(
     grades: Sequence[int] = (5, 6, 7, 8, 9),
     addendum_factor: float = 0.3,
 ) -> pd.DataFrame:
-    """Exact uniform fluctuation on the grid of the paper's Tables 9–12 (MODEL.md §6)."""
+    """Exact uniform fluctuation on the grid of the paper's Tables 9–12 (docs/model.md §9)."""
     rows = []
     for m in modules:
         for z1 in tooth_counts:

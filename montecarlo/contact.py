@@ -1,4 +1,4 @@
-"""The exact tooth contact of one ring pin, compiled (MODEL.md §2–3).
+"""The exact tooth contact of one ring pin, compiled (docs/model.md §3.1–3.2).
 
 With the eccentric at ``φ1`` the disc can only turn about its own centre ``O2``, so in
 the disc frame ring pin ``k`` moves on a circle of radius ``ρ_k = |P_k − O2|``. It
@@ -33,7 +33,7 @@ def curve(n, r, e, theta, delta):
     """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` as (x, y) pairs.
 
     ``C(θ) = R e^{iθ} − e e^{iNθ}``, ``n = −i C'/|C'|`` the outward unit normal,
-    ``δ`` the inward normal offset [mm] (MODEL.md §2).
+    ``δ`` the inward normal offset [mm] (docs/model.md §2.2).
     """
     ca, sa = r * math.cos(theta), r * math.sin(theta)
     cb, sb = e * math.cos(n * theta), e * math.sin(n * theta)
@@ -166,7 +166,7 @@ def lobe(z1, n, direction, phi, pin):
 
     The pin sits in the valley around its nearest root; the falling flank of the lobe
     before that root blocks the lag direction (+1), the rising flank of the lobe after
-    it the lead direction (−1) (MODEL.md §2 lobe numbering).
+    it the lead direction (−1) (docs/model.md §2.1 lobe numbering).
     """
     valley = round((2.0 * math.pi * pin / n + phi / z1) * z1 / (2.0 * math.pi))
     z = int(z1)

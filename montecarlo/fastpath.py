@@ -603,7 +603,7 @@ def _lag_minimum(tables, slot, delta, value):
 
 @njit(cache=True)
 def _half(radius, g, reach):
-    """Half the angular range of one bore, ``2·asin(sqrt(share))`` (MODEL.md §4), from
+    """Half the angular range of one bore, ``2·asin(sqrt(share))`` (docs/model.md §5.2), from
     ``g = |A_j| − r`` (bore centre to the flange's centre, minus the pin circle radius)."""
     q = 1.0 + g / radius  # |A_j| / r
     share = (reach - g) * (reach + g) / (4.0 * radius * radius * q)

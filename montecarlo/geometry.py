@@ -1,4 +1,4 @@
-"""Geometry of a single-stage cycloidal drive (MODEL.md §1).
+"""Geometry of a single-stage cycloidal drive (docs/model.md §1).
 
 Two ways to describe a drive are accepted:
 
@@ -71,7 +71,7 @@ def _count(field: str, value: object, minimum: int, maximum: int = MAX_COUNT) ->
 
 @dataclass(frozen=True)
 class OutputMechanism:
-    """Output pins in the disc's bores (MODEL.md §1, §4).
+    """Output pins in the disc's bores (docs/model.md §1.3).
 
     Parameters
     ----------
@@ -105,7 +105,7 @@ class OutputMechanism:
 
 @dataclass(frozen=True)
 class Drive:
-    """A cycloidal drive in direct form (MODEL.md §1).
+    """A cycloidal drive in direct form (docs/model.md §1).
 
     Parameters
     ----------
@@ -188,7 +188,7 @@ class Drive:
             module=module,
         )
 
-    # Derived values of MODEL.md §1.
+    # Derived values of docs/model.md §1.1.
     @property
     def ring_pins(self) -> int:
         """Number of ring pins ``N = z1 + 1`` [-]."""
@@ -211,7 +211,7 @@ class Drive:
 
     @property
     def pitch_diameter(self) -> float:
-        """The size used for the profile tolerance, ``m z1`` [mm] (MODEL.md §5).
+        """The size used for the profile tolerance, ``m z1`` [mm] (docs/model.md §6.1).
 
         For a drive given in direct form the module is taken as ``2 R / N``.
         """

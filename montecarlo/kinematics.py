@@ -1,15 +1,15 @@
-"""Exact kinematics of a cycloidal drive with profile and bore errors (MODEL.md §2–4).
+"""Exact kinematics of a cycloidal drive with profile and bore errors (docs/model.md §2–5).
 
 Array convention, used throughout: cases (samples) first, then input angles, then
 ring pins, ``(S, A, K)``. Per-tooth profile errors are ``(S, z1)`` in lobe order,
-per-bore clearances ``(S, N_cs)`` in bore order (MODEL.md §4 layout).
+per-bore clearances ``(S, N_cs)`` in bore order (docs/model.md §1.3 layout).
 
 How a contact is solved
 -----------------------
 With the eccentric at ``φ1`` the disc can only turn about its own centre ``O2``, so in
 the disc frame ring pin ``k`` moves on a circle of radius ``ρ_k = |P_k − O2|``. The pin
 touches the disc where that circle meets the actual pin-centre curve
-``Γ(θ) = C(θ) − δ(θ) n(θ)`` (eq. 1 of the seed, MODEL.md §2–3): a one-dimensional root
+``Γ(θ) = C(θ) − δ(θ) n(θ)`` (eq. 1 of the seed, docs/model.md §3.1–3.2): a one-dimensional root
 ``|Γ(θ)| = ρ_k`` on one flank, solved by safeguarded Newton inside the flank's bracket.
 Each pin sits in the valley around its nearest root; the falling flank of the lobe
 before it blocks the lag direction, the rising flank of the lobe after it the lead
@@ -56,7 +56,7 @@ def pin_centre_curve(drive: Drive, theta: np.ndarray) -> tuple[np.ndarray, np.nd
     Returns
     -------
     c, dc, ddc : ndarray of complex
-        ``C``, ``dC/dθ``, ``d²C/dθ²`` [mm] as complex numbers ``x + iy`` (MODEL.md §2).
+        ``C``, ``dC/dθ``, ``d²C/dθ²`` [mm] as complex numbers ``x + iy`` (docs/model.md §2.1).
     """
     r, e, n = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins
     a = r * np.exp(1j * theta)
@@ -75,7 +75,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def actual_curve(drive: Drive, theta: np.ndarray, profile_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` for a piecewise-constant ``δ``.
 
-    ``n`` is the outward unit normal of ``C``; ``δ ≥ 0`` removes material (MODEL.md §2).
+    ``n`` is the outward unit normal of ``C``; ``δ ≥ 0`` removes material (docs/model.md §2.2).
     """
     c, dc, ddc = pin_centre_curve(drive, theta)
     speed = np.abs(dc)
@@ -159,7 +159,7 @@ def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, directi
 
     The pin sits in the valley around its nearest root; the falling flank of the lobe
     before that root blocks the lag direction (+1), the rising flank of the lobe after
-    it the lead direction (−1) (MODEL.md §2 lobe numbering).
+    it the lead direction (−1) (docs/model.md §2.1 lobe numbering).
     """
     valley, _ = nearest_valley(drive, input_angle, pin)
     return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
@@ -397,7 +397,7 @@ def _output_range(
 ) -> np.ndarray:
     """Extreme output-flange rotation ``ψ`` that every bore allows [rad].
 
-    Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (MODEL.md §4), an
+    Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (docs/model.md §5.2), an
     interval of ``ψ`` in closed form. ``side`` +1 gives the largest ``ψ`` of the
     intersection, −1 the smallest. Shapes: angles ``(S, A)``, clearance ``(S, N_cs)``.
     """
@@ -418,7 +418,7 @@ def _output_range(
 
 @dataclass(frozen=True)
 class Solution:
-    """Kinematic figures of each case (MODEL.md §3–4).
+    """Kinematic figures of each case (docs/model.md §3–5).
 
     Attributes
     ----------
@@ -516,7 +516,7 @@ def solve(
         Grid points per ring-pin pitch of the input, ``2π/N``. Switches are solved
         exactly; the grid only has to separate them (see the resolution test).
     turns : int
-        Input turns of the cycle for per-tooth errors (one is enough, MODEL.md §3).
+        Input turns of the cycle for per-tooth errors (one is enough, docs/model.md §4).
 
     Returns
     -------
@@ -529,7 +529,7 @@ def solve(
         raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
     uniform = bool(np.all(delta == delta[:, :1]))
     pitch = 2 * np.pi / n
-    if uniform:  # the ratio repeats every pitch (MODEL.md §3)
+    if uniform:  # the ratio repeats every pitch (docs/model.md §4)
         grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
     else:
         grid = np.linspace(0.0, turns * 2 * np.pi, turns * n * angles_per_pitch + 1)
@@ -593,7 +593,7 @@ def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.nd
 def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
     """``φ0``: input rotation with the disc held at ``φ2 = 0`` until a tooth touches [rad].
 
-    Root of ``λ_lag(φ1) − φ1/z1`` (MODEL.md §4, phase A).
+    Root of ``λ_lag(φ1) − φ1/z1`` (docs/model.md §5.1, phase A).
     """
     z1 = drive.z1
 
@@ -671,7 +671,7 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
     """Each case's grid ``(S, A')``: ``grid`` plus points either side of every tip event.
 
     A pin passing a lobe tip loses its lead contact and gains its lag contact where
-    its circle ``ρ_k(φ1)`` crosses the tip radius ``R + e − δ_j`` (MODEL.md §2); there
+    its circle ``ρ_k(φ1)`` crosses the tip radius ``R + e − δ_j`` (docs/model.md §3.5); there
     its ``λ`` jumps. With a lobe of almost no error that new contact can carry at
     once, for less than a grid step; placing grid points either side of each event
     makes every such carrier visible to the switch search.
@@ -713,7 +713,7 @@ def _lost_motion(
 
     At each ``φ1`` the output can reach ``ψ_max`` with the disc at its lag limit and
     ``ψ_min`` with the disc at its lead limit; lost motion is ``ψ_max − ψ_min``: the
-    tooth play plus the bore play (MODEL.md §4), without linearising their sum.
+    tooth play plus the bore play (docs/model.md §5.2), without linearising their sum.
     ``turn`` is each case's grid over one turn ``(S, A)``, ``lag`` and ``lead`` the
     envelopes on it.
     """

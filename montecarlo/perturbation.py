@@ -1,4 +1,4 @@
-"""Fast path for many samples: exact contacts tabulated over the profile error (MODEL.md §7).
+"""Fast path for many samples: exact contacts tabulated over the profile error (docs/model.md §7.2).
 
 On a fixed grid of input angles over one turn, ring pin ``k`` at grid angle ``a``
 touches one lobe ``ℓ(a, k)`` in each turning direction, and its disc rotation ``λ``
@@ -341,7 +341,7 @@ class PerturbationSolver:
 
     def _bore_tables(self, clearance_high: float) -> fastpath.BoreTables:
         """The bores' geometry on the grid, and bounds of each bore's range per block and
-        clearance level (from the designed clearance to ``clearance_high``) [MODEL.md §4]."""
+        clearance level (from the designed clearance to ``clearance_high``) [docs/model.md §5.2]."""
         drive, h = self.drive, self.spacing
         out = drive.output
         radius, eps, z1 = out.bolt_circle_diameter / 2, drive.eccentricity / (out.bolt_circle_diameter / 2), drive.z1

@@ -1,4 +1,4 @@
-"""Reproduction of the seed paper's tables (Csobán 2022, Tables 9–13; MODEL.md §6).
+"""Reproduction of the seed paper's tables (Csobán 2022, Tables 9–13; docs/model.md §9).
 
 Tables 9–12: x = 0.3, rc* = 1, the profile error of Tables 5–8 (``IT(G, m z1)/2``) on
 every tooth, perfect pins and bores. Table 13: the drive of Table 1 (m = 3, x = 0.25,

@@ -1,4 +1,4 @@
-"""Random manufacturing errors inside ISO 286 tolerance zones (MODEL.md §5).
+"""Random manufacturing errors inside ISO 286 tolerance zones (docs/model.md §6).
 
 Every tooth of a disc gets a profile error ``δ_j`` in ``[0, δ_max]`` and every bore a
 radial clearance error ``Δd_j`` in ``[0, Δd_max]``, on top of any designed equidistant

@@ -1,4 +1,4 @@
-"""ISO 286-1 standard tolerances and the tolerance zones of MODEL.md §5.
+"""ISO 286-1 standard tolerances and the tolerance zones of docs/model.md §6.1.
 
 The values live in ``montecarlo/data/iso286_it.csv`` (ISO 286-1:2010 Table 1 for IT1
 to IT18 up to 3150 mm; Table 5 for IT01 and IT0, which the standard gives up to
@@ -88,12 +88,12 @@ def standard_tolerance(grade: int | str, size: float) -> float:
 
 
 def profile_zone(drive: Drive, grade: int | str) -> float:
-    """Largest profile error of a grade, ``δ_max = IT(G, m·z1)/2`` [mm] (MODEL.md §5)."""
+    """Largest profile error of a grade, ``δ_max = IT(G, m·z1)/2`` [mm] (docs/model.md §6.1)."""
     return standard_tolerance(grade, drive.pitch_diameter) / 2
 
 
 def bore_zone(drive: Drive, grade: int | str) -> float:
-    """Largest radial bore clearance error of a grade, ``Δd_max = IT(G, d_p)/2`` [mm] (MODEL.md §5)."""
+    """Largest radial bore clearance error of a grade, ``Δd_max = IT(G, d_p)/2`` [mm] (docs/model.md §6.1)."""
     if drive.output is None:
         raise ToleranceError("the drive has no output mechanism, so its bores have no tolerance zone")
     return standard_tolerance(grade, drive.output.bore_diameter) / 2

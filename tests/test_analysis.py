@@ -66,7 +66,7 @@ def _frame(rows):
 
 
 def test_fit_of_the_printed_table13_is_the_one_model_md_gives(table13_dphi_z43):
-    # Table 13 (z1 = 43) as printed: MODEL.md §6 gives its least-squares fit as
+    # Table 13 (z1 = 43) as printed: docs/model.md §9 gives its least-squares fit as
     # Δφ ≈ 1.150·Δd − 0.302·Δd·d, not the printed eq. 3 (1.1437, −0.7686).
     fit = fit_backlash_surface(_frame(table13_dphi_z43))
     assert fit.value("a") == pytest.approx(1.150, abs=0.0005)

@@ -1,4 +1,4 @@
-"""Derived geometry (MODEL.md §1, seed Tables 1 and 4) and the refusal of impossible drives."""
+"""Derived geometry (docs/model.md §1, seed Tables 1 and 4) and the refusal of impossible drives."""
 
 import math
 
@@ -45,7 +45,7 @@ def test_direct_form_matches_module_form():
 
 
 def test_undercut_threshold_of_model():
-    # MODEL.md §1: z1 = 9, m = 1, x = 0.3 has a smallest convex radius of about 1.53 mm.
+    # docs/model.md §1.4: z1 = 9, m = 1, x = 0.3 has a smallest convex radius of about 1.53 mm.
     drive = Drive.from_module(9, 1.0, 0.3, 1.0)
     assert drive.min_convex_curvature_radius() == pytest.approx(1.53, abs=0.005)
     with pytest.raises(GeometryError) as error:

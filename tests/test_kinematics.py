@@ -17,7 +17,7 @@ def fluctuation_cells(rows):
 
 
 # Tolerance 1 % (issue 2): the paper printed six digits but computed on a grid of its
-# own; MODEL.md reports 0.4 % for an independent implementation. One cell (m = 1,
+# own; the model specification reports 0.4 % for an independent implementation. One cell (m = 1,
 # z1 = 43, IT5) is 0.5 % off here, and the paper contradicts itself there: it is the
 # same drive, scaled by 2, as Table 10's m = 2, z1 = 43, IT6 cell (δ/m equal), whose
 # printed value 0.119128 this solver reproduces to all six digits for both.
@@ -51,7 +51,7 @@ def test_table13_dphi_z43(table13_dphi_z43):
 
 
 def test_phi0_is_about_delta_over_e():
-    # MODEL.md §6: φ0 ≈ δ/e, 0.0080 rad for δ = 0.009 and 0.0445 rad for δ = 0.05.
+    # docs/model.md §5.3: φ0 ≈ δ/e, 0.0080 rad for δ = 0.009 and 0.0445 rad for δ = 0.05.
     phi0 = solve(table1_drive(43), [0.009, 0.05], [0.0045, 0.0045]).phi0_rad
     np.testing.assert_allclose(phi0, [0.0080, 0.0445], atol=5e-5)
 
@@ -69,9 +69,9 @@ def test_zero_error_gives_zero_fluctuation_and_backlash():
 
 
 def test_uniform_offset_lost_motion_first_order():
-    # MODEL.md §4: 2δ/(e·z1) to first order, 1.279 arcmin for δ = 0.009 mm on Table 1's
+    # docs/model.md §5.3: 2δ/(e·z1) to first order, 1.279 arcmin for δ = 0.009 mm on Table 1's
     # drive with no bore clearance; 1.2818 arcmin exactly (the independent solver of
-    # MODEL.md, printed to 4 decimals).
+    # docs/model.md §5.3, printed to 4 decimals).
     drive = table1_drive(43)
     first_order = 2 * 0.009 / (1.125 * 43) * ARCMIN_PER_RAD
     assert first_order == pytest.approx(1.279, abs=5e-4)

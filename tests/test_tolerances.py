@@ -1,4 +1,4 @@
-"""ISO 286-1 values and the tolerance zones of MODEL.md §5 against the seed's tables."""
+"""ISO 286-1 values and the tolerance zones of docs/model.md §6.1 against the seed's tables."""
 
 import math
 
@@ -48,7 +48,7 @@ TABLES_5_TO_8 = {
     ],
 }
 # Seed Table 2 (z1 = 43 and 50, m = 3): printed with its row labels reversed
-# (MODEL.md §5); in grade order IT5..IT9 it reads:
+# (docs/model.md §6.1); in grade order IT5..IT9 it reads:
 TABLE_2 = [0.009, 0.0125, 0.02, 0.0315, 0.05]
 # Seed Table 3: diameter error of the 22.25 mm bores, IT5..IT9 [mm].
 TABLE_3 = [0.0045, 0.0065, 0.0105, 0.0165, 0.026]
