@@ -248,7 +248,7 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
             f"{metric} (tolerance {100 * TOLERANCE[metric]:g} %) at "
             f"IT{at.get('profile_grade')}/IT{at.get('bore_grade')} sample {at.get('sample')}. "
             f"Nothing is lost: the chunks and the audit are kept in {folder}. "
-            "Run it again with '--solver exact' to solve every sample with the exact solver (slower), "
+            "Run it again with '--solver exact --force' to solve every sample with the exact solver (slower), "
             "and please report this study file: the fast path should not disagree"
         )
     return record

@@ -88,7 +88,11 @@ class PerturbationSolver:
 
     exact_angles_per_pitch = 24  # grid of the exact solver for the samples it takes over
 
-    def __init__(self, drive: Drive, profile_limit: float, angles_per_pitch: int = 16, bore_limit: float = 0.0):
+    ANGLES_PER_PITCH = 16  # the grid of the tables
+
+    def __init__(
+        self, drive: Drive, profile_limit: float, angles_per_pitch: int = ANGLES_PER_PITCH, bore_limit: float = 0.0
+    ):
         if not profile_limit > 0:
             raise ValueError("profile_limit must be positive")
         self.drive = drive

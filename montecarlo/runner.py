@@ -76,12 +76,18 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
-def write_parquet(path: Path, frame: pd.DataFrame) -> None:
-    """Write a Parquet file atomically."""
-    atomic_write(path, lambda p: frame.to_parquet(p, index=False))
+def write_parquet(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
+    """Write a Parquet file atomically; ``stamp`` goes into its metadata (:data:`CHECKPOINT_KEY`)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    if stamp is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), CHECKPOINT_KEY: json.dumps(stamp)})
+    atomic_write(path, lambda p: pq.write_table(table, p))
 
 
-def write_samples(path: Path, frame: pd.DataFrame) -> None:
+def write_samples(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
     """Write a chunk's samples atomically, the sampled errors as fixed-size lists (one
     value per lobe, per bore): arrow builds those from one array, eight times faster
     than from a list of arrays."""
@@ -98,6 +104,8 @@ def write_samples(path: Path, frame: pd.DataFrame) -> None:
             else pa.array([[] for _ in range(len(frame))], pa.list_(pa.float64()))
         )
         table = table.add_column(position, name, column)
+    if stamp is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), CHECKPOINT_KEY: json.dumps(stamp)})
     atomic_write(path, lambda p: pq.write_table(table, p))
 
 
@@ -157,15 +165,106 @@ class RunResult:
 def is_complete(folder: Path) -> bool:
     try:
         return json.loads((folder / "provenance.json").read_text())["status"] == "complete"
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, TypeError):
         return False
 
 
-def inputs_digest(study: Study) -> str:
-    """What decides a run's numbers: the study text and the code version."""
+def _read_json(path: Path, missing_ok: bool = False) -> dict | None:
+    """A JSON object from ``path``; None where it is missing or damaged (``missing_ok``)."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(value, dict):
+            return value
+    except (OSError, ValueError):
+        pass
+    if missing_ok:
+        return None
+    raise RunRefused(f"{path}: missing or damaged; run with --force to compute the run afresh")
+
+
+CHECKPOINT_KEY = b"montecarlo"  # the Parquet metadata naming a checkpoint's run and chunk
+
+
+def _prepare_checkpoints(checkpoints: Path, stamp: Path, identity: dict, afresh: bool, say) -> None:
+    """Keep the checkpoints of this run; discard those of another only when asked to.
+
+    ``afresh`` (``--force``, or a complete run being run again): every checkpoint goes,
+    and the run says so. Otherwise checkpoints of another run (another study, seed,
+    size, solver or code) are refused, naming what differs, rather than deleted.
+    """
+    if not checkpoints.exists():
+        return
+    files = sorted(checkpoints.glob("*.parquet"))
+    previous = _read_json(stamp, missing_ok=True)
+    if afresh or previous == identity or not files:
+        if afresh and files:
+            say(f"{checkpoints}: discarding the {len(files)} checkpoints of the previous run")
+        if afresh or not files:
+            shutil.rmtree(checkpoints)
+        return
+    if previous is None:
+        why = f"{stamp.name} is missing or damaged"
+    else:
+        changed = [
+            f"{key} {previous.get(key)} → {identity[key]}" for key in ("samples", "seed", "solver")
+            if previous.get(key) != identity[key]
+        ]  # fmt: skip
+        if previous.get("study") != identity["study"]:
+            changed.append("the study file changed")
+        if not changed:
+            changed.append("the code, its settings or a file the study reads changed")
+        why = ", ".join(changed)
+    raise RunRefused(
+        f"{checkpoints.parent}: holds {len(files)} checkpoints of another run ({why}); run with --force to "
+        "discard them, or give another --out"
+    )
+
+
+def _checkpoint_ok(path: Path, digest: str, chunk: Chunk, say) -> bool:
+    """Whether ``path`` is this run's checkpoint of ``chunk``; a damaged or foreign one is
+    removed (and computed again), with a word."""
+    import pyarrow.parquet as pq
+
+    if not path.exists():
+        return False
+    try:
+        meta = pq.read_schema(path).metadata or {}
+        stamp = json.loads(meta.get(CHECKPOINT_KEY, b"{}"))
+        rows = pq.ParquetFile(path).metadata.num_rows
+        ok = stamp == {"inputs": digest, "chunk": chunk.key} and rows == chunk.samples
+    except Exception:  # pyarrow raises several kinds on a truncated file
+        ok = False
+    if not ok:
+        say(f"{path}: damaged or not this run's; computed again")
+        path.unlink()
+    return ok
+
+
+def inputs_digest(study: Study, solver: str = "fast") -> str:
+    """A run's identity: everything that can change its numbers.
+
+    The study's text, its distributions as read (an ``empirical`` one with every measured
+    value, so rewriting a referenced CSV changes the identity), seed and samples, the
+    solver, the package version, and the settings of the fast path's tables and of the
+    audit. Resume, ``--if-changed`` and every checkpoint are keyed by it.
+    """
     import hashlib
 
-    return hashlib.sha256(f"{study.digest}\n{__version__}\n{study.seed}\n{study.samples}".encode()).hexdigest()
+    from . import fastpath
+    from .perturbation import PerturbationSolver
+
+    settings = {
+        "version": __version__,
+        "study": study.digest,
+        "distributions": [repr(study.profile_distribution), repr(study.bore_distribution)],
+        "seed": study.seed,
+        "samples": study.samples,
+        "solver": solver,
+        "fast_path": [fastpath.LEVELS, fastpath.BLOCK_STEPS, fastpath.MARGIN, fastpath.ROOT_STEPS,
+                      PerturbationSolver.ANGLES_PER_PITCH, PerturbationSolver.exact_angles_per_pitch],
+        "audit": [audit.TOLERANCE, audit.BAND, audit.CAP, audit.CAP_CLEAR, audit.RANDOM],
+    }  # fmt: skip
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
 
 # One fast solver per worker process, built on first use.
@@ -292,40 +391,39 @@ def run_study(
     say = progress or (lambda message: None)
     exact = solver == "exact"
     with _executor(study, workers, scheduler, say, exact) as compute, Lock(folder / ".lock"):
-        if is_complete(folder):
-            previous = json.loads((folder / "provenance.json").read_text())
-            if if_changed and previous.get("inputs") == inputs_digest(study):
-                say(f"{study.name}: unchanged since its complete run of {previous.get('finished')}; skipped")
-                return RunResult(folder, json.loads((folder / "summary.json").read_text()), skipped=True)
-            if not force and not if_changed:
+        digest = inputs_digest(study, solver)
+        complete = is_complete(folder)
+        if complete:
+            previous = _read_json(folder / "provenance.json")
+            if if_changed and previous.get("inputs") == digest:
+                stored = _read_json(folder / "summary.json", missing_ok=True)
+                if stored is not None:
+                    say(f"{study.name}: unchanged since its complete run of {previous.get('finished')}; skipped")
+                    return RunResult(folder, stored, skipped=True)
+                say(f"{folder / 'summary.json'}: damaged or missing; the run's end is computed again")
+                complete = False  # the checkpoints are kept: only the end is redone
+            elif not force and not if_changed:
                 raise RunRefused(f"{folder}: holds a complete run of this study; use --force to run it again")
         checkpoints = folder / "chunks"
         stamp = folder / "run.json"
         identity = {
-            "inputs": inputs_digest(study), "study": study.digest, "seed": study.seed, "samples": study.samples,
-            "solver": solver,
+            "inputs": digest, "study": study.digest, "seed": study.seed, "samples": study.samples, "solver": solver,
         }  # fmt: skip
-        if checkpoints.exists():
-            try:
-                previous = json.loads(stamp.read_text())
-            except (OSError, ValueError):
-                previous = None
-            if previous != identity or force or is_complete(folder):
-                shutil.rmtree(checkpoints)  # another study, seed or size: start afresh
-        checkpoints.mkdir(parents=True, exist_ok=True)
+        _prepare_checkpoints(checkpoints, stamp, identity, force or complete, say)
         write_text(stamp, json.dumps(identity, indent=2))
         write_text(folder / "study.toml", study.text)
         (folder / "provenance.json").unlink(missing_ok=True)
 
         started = time.time()
         chunks = plan(study, chunk_samples)
-        todo = [c for c in chunks if not (checkpoints / f"{c.key}.parquet").exists()]
+        todo = [c for c in chunks if not _checkpoint_ok(checkpoints / f"{c.key}.parquet", digest, c, say)]
         done_before = len(chunks) - len(todo)
         if done_before:
             say(f"{study.name}: resuming, {done_before} of {len(chunks)} chunks already done")
 
         def store(chunk: Chunk, frame: pd.DataFrame, info: dict) -> None:
-            write_samples(checkpoints / f"{chunk.key}.parquet", frame)  # a chunk is done once this exists
+            # A chunk is done once this exists; it names its run and itself.
+            write_samples(checkpoints / f"{chunk.key}.parquet", frame, {"inputs": digest, "chunk": chunk.key})
 
         total = sum(c.samples for c in chunks)
         done = sum(c.samples for c in chunks if c not in todo)
@@ -361,13 +459,14 @@ def run_study(
         if exact:
             audited, fixes = {"solver": "exact", "samples": 0}, None
         else:
-            compared = _audit(study, checkpoints, ordered, say)
+            compared = _audit(study, checkpoints, ordered, say, digest)
             audited = {"solver": "fast", **audit.verdict(study, compared, str(folder))}
             fixes = audit.corrections(compared)
             say(_audit_line(study, audited))
         audit_done = time.time()
         # One chunk at a time into samples.parquet; only the metrics stay in memory.
         samples = _gather(checkpoints, ordered, folder / "samples.parquet", study, fixes)
+        _every_sample_once(study, samples, checkpoints)
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
         decisions = _decide(study, cells, samples, chosen, checkpoints, ordered, folder, say)
@@ -437,7 +536,23 @@ def _read(checkpoints: Path, chunks: list[Chunk], columns: list[str]) -> pd.Data
     )
 
 
-def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[str], None]) -> pd.DataFrame:
+def _audited(path: Path, stamp: dict, chosen: pd.DataFrame) -> pd.DataFrame | None:
+    """A combination's stored audit, where it is this run's and of these samples."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+        if json.loads((table.schema.metadata or {}).get(CHECKPOINT_KEY, b"{}")) != stamp:
+            return None
+        done = table.to_pandas()
+        return done if done[[*audit.KEY, "reason"]].equals(chosen) else None
+    except Exception:  # missing, truncated or foreign: solved again
+        return None
+
+
+def _audit(
+    study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[str], None], digest: str
+) -> pd.DataFrame:
     """Select the samples to audit from every sample's fast figures, solve them exactly
     (each combination's once: ``chunks/audit/IT<p>-IT<b>.parquet``, kept for a resume) and
     compare (:func:`montecarlo.audit.compare`)."""
@@ -452,11 +567,11 @@ def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[
     for (pg, bg), chosen in selection.groupby(["profile_grade", "bore_grade"], sort=True):
         chosen = chosen.reset_index(drop=True)
         path = checkpoints / "audit" / f"IT{pg}-IT{bg}.parquet"
-        if path.exists():
-            done = pd.read_parquet(path)
-            if done[[*audit.KEY, "reason"]].equals(chosen):
-                parts.append(done)
-                continue
+        stamp = {"inputs": digest, "chunk": f"audit-IT{pg}-IT{bg}"}
+        done = _audited(path, stamp, chosen)
+        if done is not None:
+            parts.append(done)
+            continue
         ids = set(chosen["sample"].tolist())
         rows = []
         for chunk in chunks:
@@ -474,7 +589,7 @@ def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[
         done = chosen.assign(
             **{m: found[m].to_numpy() for m in audit.COMPARED}, **{f"exact_{m}": v for m, v in exact.items()}
         )
-        write_parquet(path, done)
+        write_parquet(path, done, stamp)
         parts.append(done)
         solved += len(done)
         if time.time() - clock > 10:
@@ -483,6 +598,19 @@ def _audit(study: Study, checkpoints: Path, chunks: list[Chunk], say: Callable[[
     compared = audit.compare(pd.concat(parts, ignore_index=True))
     compared.attrs["near_limit"] = selection.attrs["near_limit"]
     return compared
+
+
+def _every_sample_once(study: Study, samples: pd.DataFrame, checkpoints: Path) -> None:
+    """Every combination holds samples ``0 .. samples − 1``, each once."""
+    expected = np.arange(study.samples)
+    for (pg, bg), group in samples.groupby(["profile_grade", "bore_grade"], sort=True):
+        ids = np.sort(group["sample"].to_numpy())
+        if not np.array_equal(ids, expected):
+            twice = int(np.count_nonzero(np.diff(ids) == 0))
+            raise RunRefused(
+                f"{checkpoints}: IT{pg}/IT{bg} holds {ids.size} samples ({twice} twice), not samples 0 to "
+                f"{study.samples - 1} once each; run with --force to compute the run afresh"
+            )
 
 
 def _audit_line(study: Study, record: dict) -> str:

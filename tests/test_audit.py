@@ -190,8 +190,10 @@ def test_a_run_that_disagrees_everywhere_stops_keeps_its_chunks_and_runs_exactly
     assert code == 3 and "--solver exact" in err and len(err.strip().splitlines()) == 1
     chunks = sorted((out / "small" / "chunks").glob("*.parquet"))
     assert len(chunks) == 2 and not (out / "small" / "provenance.json").exists()
-    code = main(["run", str(study_file), "--out", str(out), "--samples", "100", "--quiet", "--solver", "exact"])
-    assert code == 0
+    again = ["run", str(study_file), "--out", str(out), "--samples", "100", "--quiet", "--solver", "exact"]
+    assert main(again) == 2  # the fast chunks are not discarded without a word
+    assert "another run (solver fast → exact)" in capsys.readouterr().err
+    assert main([*again, "--force"]) == 0
     provenance = json.loads((out / "small" / "provenance.json").read_text())
     assert provenance["audit"]["solver"] == "exact"
     samples = pd.read_parquet(out / "small" / "samples.parquet")
