@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .files import atomic_write, output_path
 from .geometry import Drive, GeometryError, OutputMechanism
 from .kinematics import max_profile_error, solve
 from .text import ENCODING, decimal
@@ -215,26 +215,20 @@ def _format(value: float) -> str:
 
 
 def write_atomically(path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[dict[str, str]]) -> None:
-    """Write a CSV through a temporary file in the same folder, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
+    """Write a CSV atomically (:func:`montecarlo.files.atomic_write`)."""
+
+    def write(temporary: Path) -> None:
+        with temporary.open("w", newline="", encoding="utf-8") as f:
             writer = csv.DictWriter(f, fieldnames=list(header), lineterminator="\n")
             writer.writeheader()
             writer.writerows(rows)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it private; results are for sharing
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+
+    atomic_write(Path(path), write)
 
 
 def evaluate_file(source: str | os.PathLike[str], target: str | os.PathLike[str], angles_per_pitch: int = 48) -> int:
     """``montecarlo evaluate``: read, solve and write; returns the number of cases."""
+    target = output_path(target, [source])
     header, cases = read_cases(source)
     results = evaluate(cases, angles_per_pitch)
     rows = (

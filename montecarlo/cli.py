@@ -154,11 +154,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _reproduce(args: argparse.Namespace) -> int:
     from .cases import write_atomically
+    from .files import output_path
     from .reproduce import COLUMNS, cell_row, format_table, reproduce
 
+    target = output_path(args.output)
     cells = reproduce(args.angles_per_pitch)
     print(format_table(cells))
-    write_atomically(args.output, COLUMNS, (cell_row(c) for c in cells))
+    write_atomically(target, COLUMNS, (cell_row(c) for c in cells))
     print(f"{len(cells)} cells -> {args.output}", file=sys.stderr)
     return EXIT_OK
 
@@ -188,8 +190,9 @@ def _run(args: argparse.Namespace) -> int:
     from .study import load_study
 
     if args.scheduler is not None:
-        from .cluster import require_dask
+        from .cluster import check_address, require_dask
 
+        check_address(args.scheduler)
         require_dask()
     # Every study is read and checked before any is run: a typo stops the batch at once.
     studies = [load_study(path) for path in _study_files(args.studies)]
@@ -207,15 +210,21 @@ def _run(args: argparse.Namespace) -> int:
         handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
         log.addHandler(handler)
         log.setLevel(logging.INFO)
-    missed = 0
+    missed, failed = 0, EXIT_OK
     for study in studies:
         if args.seed is not None:
             study = study.replace(seed=args.seed)
-        result = run_study(
-            study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
-            chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
-            solver=args.solver,
-        )  # fmt: skip
+        try:
+            result = run_study(
+                study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
+                chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
+                solver=args.solver,
+            )  # fmt: skip
+        except Exception as error:  # one study's failure does not stop the others
+            if len(studies) == 1:
+                raise
+            failed = max(failed, _say_error(error))
+            continue
         chosen = result.summary.get("recommended")
         if chosen:
             print(
@@ -226,8 +235,9 @@ def _run(args: argparse.Namespace) -> int:
         else:
             missed += 1
             print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
-    write_index(args.out)
-    return 1 if (missed and args.strict) else EXIT_OK
+    if args.out.is_dir():
+        write_index(args.out)
+    return max(failed, 1 if (missed and args.strict) else EXIT_OK)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -404,8 +414,6 @@ def _bench(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    from .errors import AuditStopped, InputError
-
     args = _parser().parse_args(argv)
     handlers = {
         "evaluate": _evaluate,
@@ -417,15 +425,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     try:
         return handlers[args.command](args)
-    except InputError as error:
-        print(f"montecarlo: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("montecarlo: interrupted", file=sys.stderr)
         return 130
-    except AuditStopped as error:  # the fast path is wrong for this study: say what to do
+    except Exception as error:
+        return _say_error(error)
+
+
+def _say_error(error: Exception) -> int:
+    """One line on standard error for ``error``; its exit code.
+
+    Bad input (2, :class:`InputError`) and what the machine refuses (2: a path that cannot
+    be written, a full disk, each named); the fast path disagreeing systematically (3,
+    with what to do); anything else is a bug or a solver failure (3, said so).
+    """
+    from .errors import AuditStopped, InputError
+
+    if isinstance(error, InputError):
+        print(f"montecarlo: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(error, OSError) and error.strerror:
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"montecarlo: {where}{error.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(error, AuditStopped):
         print(f"montecarlo: {error}", file=sys.stderr)
         return EXIT_INTERNAL
-    except Exception as error:  # a bug or a solver failure: say so, keep it short
-        print(f"montecarlo: internal error: {type(error).__name__}: {error}", file=sys.stderr)
-        return EXIT_INTERNAL
+    print(f"montecarlo: internal error: {type(error).__name__}: {error}", file=sys.stderr)
+    return EXIT_INTERNAL

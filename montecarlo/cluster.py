@@ -34,6 +34,26 @@ def available() -> bool:
     return True
 
 
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")  # Dask's network protocols (not inproc://: that is this process)
+
+
+def check_address(address: str) -> None:
+    """Refuse, in one line, a ``--scheduler`` that is no network address of a scheduler."""
+    from urllib.parse import urlsplit
+
+    text = address if "://" in address else f"tcp://{address}"
+    try:
+        parts = urlsplit(text)
+        port = parts.port
+    except ValueError:
+        parts, port = None, None
+    if parts is None or parts.scheme not in SCHEMES or not parts.hostname or port is None or " " in address:
+        raise ClusterError(
+            f"--scheduler {address}: not a scheduler's address; give PROTOCOL://HOST:PORT with a protocol of "
+            f"{', '.join(SCHEMES)} (for example tcp://scheduler-host:8786)"
+        )
+
+
 def require_dask() -> None:
     """Raise a one-line :class:`ClusterError` when dask.distributed is not installed."""
     if not available():

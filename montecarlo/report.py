@@ -22,7 +22,7 @@ import pandas as pd
 from markupsafe import Markup
 
 from .errors import InputError
-from .runner import atomic_write, write_text
+from .files import atomic_write, write_text
 
 log = logging.getLogger("montecarlo")
 LIMIT_COLOUR, FOCUS_COLOUR = "#b71c1c", "#1b5e20"

@@ -25,13 +25,12 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -42,38 +41,12 @@ from . import __version__, audit
 from .analysis import analyse_run, ratio_curves, worst_case_search
 from .engine import METRICS, Chunk, fast_solver, passes, plan, recommend, run_chunk, summarise
 from .errors import InputError
+from .files import atomic_write, write_text
 from .study import Study
-
-
-def _file_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-_FILE_MODE = _file_mode()
 
 
 class RunRefused(InputError):
     """The run folder is locked by another run, or holds a complete run (without force)."""
-
-
-def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(temporary))
-        os.chmod(temporary, _FILE_MODE)  # mkstemp makes it private; results are for sharing
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write a text file atomically."""
-    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 def write_parquet(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
@@ -169,6 +142,33 @@ def is_complete(folder: Path) -> bool:
         return False
 
 
+EMPIRICAL_KEYS = ("empirical_profile", "empirical_bore")
+
+
+def _copy_study(study: Study, folder: Path) -> None:
+    """The study file into the run folder, with every file it reads (``inputs/``), so that
+    the run folder alone rebuilds its report: the copy names its own copies."""
+    import re
+    import tomllib
+
+    text = study.text
+    tolerances = tomllib.loads(text).get("tolerances", {})
+    for key in EMPIRICAL_KEYS:
+        source = tolerances.get(key)
+        if not isinstance(source, str):
+            continue
+        target = folder / "inputs" / f"{key}.csv"
+        data = (study.path.parent / source).read_bytes()
+        atomic_write(target, lambda p, data=data: p.write_bytes(data))
+        text, count = re.subn(
+            rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, flags=re.M
+        )
+        # Written some other way (a dotted key, an inline table): beside the copy instead.
+        if count != 1 and not Path(source).is_absolute() and ".." not in Path(source).parts:
+            atomic_write(folder / source, lambda p, data=data: p.write_bytes(data))
+    write_text(folder / "study.toml", text)
+
+
 def _read_json(path: Path, missing_ok: bool = False) -> dict | None:
     """A JSON object from ``path``; None where it is missing or damaged (``missing_ok``)."""
     try:
@@ -256,7 +256,7 @@ def inputs_digest(study: Study, solver: str = "fast") -> str:
     settings = {
         "version": __version__,
         "study": study.digest,
-        "distributions": [repr(study.profile_distribution), repr(study.bore_distribution)],
+        "distributions": [asdict(study.profile_distribution), asdict(study.bore_distribution)],  # fractions too
         "seed": study.seed,
         "samples": study.samples,
         "solver": solver,
@@ -411,7 +411,7 @@ def run_study(
         }  # fmt: skip
         _prepare_checkpoints(checkpoints, stamp, identity, force or complete, say)
         write_text(stamp, json.dumps(identity, indent=2))
-        write_text(folder / "study.toml", study.text)
+        _copy_study(study, folder)
         (folder / "provenance.json").unlink(missing_ok=True)
 
         started = time.time()

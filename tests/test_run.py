@@ -11,7 +11,7 @@ import pytest
 
 from montecarlo.cli import main
 from montecarlo.runner import Lock, RunRefused
-from studies import write_study
+from studies import SMALL, write_study
 
 RUN = [sys.executable, "-m", "montecarlo", "run"]
 
@@ -125,3 +125,26 @@ try:
 except RunRefused:
     print("refused")
 """
+
+
+def test_a_run_folder_rebuilds_its_report_without_the_files_the_study_read(tmp_path, monkeypatch):
+    # Issue 16: an empirical CSV named by a relative path; the report re-read the copied
+    # study, whose path then pointed nowhere, and every rerun exited 2.
+    from montecarlo.study import load_study
+
+    source = tmp_path / "study"
+    (source / "measured").mkdir(parents=True)
+    (source / "measured" / "teeth.csv").write_text("fraction\n0.1\n0.4\n0.7\n0.9\n", encoding="utf-8")
+    text = SMALL.replace(
+        'distribution = "uniform"', 'distribution = "empirical"\nempirical_profile = "measured/teeth.csv"'
+    )
+    text = text.replace("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_distribution = "uniform"')
+    study_file = write_study(source, text)
+    out = tmp_path / "reports"
+    monkeypatch.chdir(tmp_path)  # a working folder other than the study's
+    assert main(["run", str(study_file), "--out", str(out), "--samples", "100", "--quiet"]) == 0
+    (source / "measured" / "teeth.csv").unlink()
+    assert main(["report", str(out / "small")]) == 0
+    copied = load_study(out / "small" / "study.toml")
+    assert copied.profile_distribution.fractions == (0.1, 0.4, 0.7, 0.9)
+    assert main(["run", str(study_file), "--out", str(out), "--quiet"]) == 2  # the study itself now misses its CSV
