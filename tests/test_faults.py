@@ -19,12 +19,17 @@ from studies import write_study
 SAMPLES = ["--samples", "1000", "--chunk-samples", "500", "--quiet"]  # 2 combinations × 2 chunks
 
 
+def _run(study_file, out, **options):
+    """``montecarlo run`` with :data:`SAMPLES`, without its report (not what these tests look at)."""
+    study = load_study(study_file).with_samples(1000)
+    return runner.run_study(study, out, chunk_samples=500, report=None, **options)
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
     """A run never disturbed: its summary and samples."""
     root = tmp_path_factory.mktemp("clean")
-    study = write_study(root)
-    assert main(["run", str(study), "--out", str(root / "out"), *SAMPLES]) == 0
+    _run(write_study(root), root / "out")
     return _result(root / "out" / "small")
 
 
@@ -61,10 +66,10 @@ def test_a_run_interrupted_in_each_phase_resumes_to_the_same_numbers(tmp_path, m
 
     monkeypatch.setattr(module, name, once)
     with pytest.raises(Interrupted):
-        main(["run", str(study), "--out", str(tmp_path / "out"), *SAMPLES])
+        _run(study, tmp_path / "out")
     monkeypatch.setattr(module, name, real)
     assert not (tmp_path / "out" / "small" / "provenance.json").exists()
-    assert main(["run", str(study), "--out", str(tmp_path / "out"), *SAMPLES]) == 0
+    _run(study, tmp_path / "out")
     _same(tmp_path / "out" / "small", clean)
 
 
@@ -78,17 +83,18 @@ def stopped(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "analyse_run", stop)
     with pytest.raises(Interrupted):
-        main(["run", str(study), "--out", str(tmp_path / "out"), *SAMPLES])
+        _run(study, tmp_path / "out")
     monkeypatch.setattr(runner, "analyse_run", analysis.analyse_run)
     return study, tmp_path / "out" / "small"
 
 
-def test_a_truncated_checkpoint_is_named_and_computed_again(stopped, clean, capsys):
+def test_a_truncated_checkpoint_is_named_and_computed_again(stopped, clean):
     study, folder = stopped
     chunk = sorted((folder / "chunks").glob("*.parquet"))[1]
     chunk.write_bytes(chunk.read_bytes()[:300])
-    assert main(["run", str(study), "--out", str(folder.parent), *SAMPLES[:-1]]) == 0
-    assert f"{chunk}: damaged or not this run's; computed again" in capsys.readouterr().err
+    said = []
+    _run(study, folder.parent, progress=said.append)
+    assert f"{chunk}: damaged or not this run's; computed again" in said
     _same(folder, clean)
 
 
@@ -96,7 +102,7 @@ def test_a_checkpoint_copied_over_another_is_computed_again(stopped, clean):
     study, folder = stopped
     first, second = sorted((folder / "chunks").glob("*.parquet"))[:2]
     second.write_bytes(first.read_bytes())  # the yield changed from 92.3 % to 93.6 % so (issue 16)
-    assert main(["run", str(study), "--out", str(folder.parent), *SAMPLES]) == 0
+    _run(study, folder.parent)
     _same(folder, clean)
 
 
@@ -104,17 +110,18 @@ def test_a_damaged_audit_is_solved_again(stopped, clean):
     study, folder = stopped
     for path in (folder / "chunks" / "audit").glob("*.parquet"):
         path.write_text("not parquet")
-    assert main(["run", str(study), "--out", str(folder.parent), *SAMPLES]) == 0
+    _run(study, folder.parent)
     _same(folder, clean)
 
 
-def test_a_damaged_summary_of_a_complete_run_recomputes_its_end(tmp_path, clean, capsys):
+def test_a_damaged_summary_of_a_complete_run_recomputes_its_end(tmp_path, clean):
     study = write_study(tmp_path)
     out = tmp_path / "out"
-    assert main(["run", str(study), "--out", str(out), *SAMPLES]) == 0
+    _run(study, out)
     (out / "small" / "summary.json").write_text("{ damaged")
-    assert main(["run", str(study), "--out", str(out), "--if-changed", *SAMPLES[:-1]]) == 0
-    assert "summary.json: damaged or missing" in capsys.readouterr().err
+    said = []
+    _run(study, out, if_changed=True, progress=said.append)
+    assert any("summary.json: damaged or missing" in line for line in said)
     _same(out / "small", clean)
 
 
@@ -124,7 +131,7 @@ def test_a_damaged_run_stamp_is_refused_naming_it_and_force_starts_afresh(stoppe
     assert main(["run", str(study), "--out", str(folder.parent), *SAMPLES]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "run.json is missing or damaged" in err and "--force" in err
-    assert main(["run", str(study), "--out", str(folder.parent), *SAMPLES, "--force"]) == 0
+    _run(study, folder.parent, force=True)
     _same(folder, clean)
 
 
