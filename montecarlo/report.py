@@ -342,17 +342,32 @@ def _drive_rows(study) -> list[tuple[str, str]]:
     return rows
 
 
+def _json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as error:
+        raise ReportError(f"{path}: damaged ({error}); run the study again") from None
+    if not isinstance(value, dict):
+        raise ReportError(f"{path}: damaged (not a JSON object); run the study again")
+    return value
+
+
 def context(folder: Path) -> dict:
     """Everything the template needs, read from a run folder."""
     for name in ("summary.json", "provenance.json", "study.toml", "samples.parquet"):
         if not (folder / name).exists():
             raise ReportError(f"{folder}: no {name}; not a finished run folder (run the study first)")
-    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    provenance = json.loads((folder / "provenance.json").read_text(encoding="utf-8"))
+    summary, provenance = _json(folder / "summary.json"), _json(folder / "provenance.json")
     study = _study(folder)
-    samples = pd.read_parquet(
-        folder / "samples.parquet", columns=["profile_grade", "bore_grade", "fluctuation_percent", "lost_motion_arcmin"]
-    )
+    try:
+        samples = pd.read_parquet(
+            folder / "samples.parquet",
+            columns=["profile_grade", "bore_grade", "fluctuation_percent", "lost_motion_arcmin"],
+        )
+    except Exception as error:  # pyarrow raises several kinds on a damaged file
+        raise ReportError(
+            f"{folder / 'samples.parquet'}: damaged ({type(error).__name__}); run the study again"
+        ) from None
     analysis = summary.get("analysis", {})
     reproduction = analysis.get("reproduction")
     appendix = None

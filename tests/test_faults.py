@@ -213,3 +213,13 @@ def test_a_full_disk_is_named_and_exit_2(tmp_path, monkeypatch, capsys):
     assert main(["run", str(study), "--out", str(tmp_path / "out"), *SAMPLES]) == 2
     err = capsys.readouterr().err.strip()
     assert "No space left on device" in err and str(tmp_path / "out") in err and len(err.splitlines()) == 1
+
+
+def test_report_of_a_damaged_run_folder_names_the_file(tmp_path, capsys):
+    study = write_study(tmp_path)
+    _run(study, tmp_path / "out")
+    folder = tmp_path / "out" / "small"
+    (folder / "summary.json").write_text("{ damaged")
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "summary.json: damaged" in err
