@@ -39,7 +39,7 @@ from statsmodels.stats.proportion import proportion_confint
 
 from .engine import passes
 from .errors import AuditStopped
-from .kinematics import SolverError, solve
+from .kinematics import solve_or_nan
 from .sampling import audit_generator
 from .study import Study
 
@@ -132,20 +132,11 @@ def can_decide(study: Study, passed: np.ndarray, near: np.ndarray) -> bool:
 def solve_exactly(study: Study, profile: np.ndarray, bore: np.ndarray | None) -> dict[str, np.ndarray]:
     """The exact solver's figures of samples ``(S, z1)`` and bore errors ``(S, N_cs)`` [mm].
 
-    A sample the exact solver cannot solve (:class:`montecarlo.kinematics.SolverError`)
-    gets NaN figures and ``solved`` False: the audit counts it and keeps its fast figures,
-    the rest of the batch is not lost.
+    A sample the exact solver cannot solve gets NaN figures and ``solved`` False
+    (:func:`montecarlo.kinematics.solve_or_nan`): the audit counts it and keeps its fast
+    figures; the rest of the batch is not lost.
     """
-    try:
-        exact = solve(study.drive, profile, bore)
-        return {**{name: getattr(exact, name) for name in COMPARED}, "solved": np.ones(len(profile), bool)}
-    except SolverError:
-        if len(profile) == 1:
-            return {**{name: np.full(1, np.nan) for name in COMPARED}, "solved": np.zeros(1, bool)}
-    parts = [
-        solve_exactly(study, profile[i : i + 1], None if bore is None else bore[i : i + 1]) for i in range(len(profile))
-    ]
-    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    return solve_or_nan(study.drive, profile, bore, COMPARED)
 
 
 def relative_difference(fast: np.ndarray, exact: np.ndarray) -> np.ndarray:
@@ -185,6 +176,8 @@ def compare(audited: pd.DataFrame) -> pd.DataFrame:
         out[f"difference_{metric}"] = difference
         if metric in TOLERANCE:
             disagrees |= np.nan_to_num(difference, nan=0.0) > TOLERANCE[metric]
+    if "exact_solved" in out:  # a sample the exact solver could not solve keeps its fast figures
+        disagrees &= out["exact_solved"].to_numpy(dtype=bool)
     out["disagrees"] = disagrees
     return out
 
@@ -216,9 +209,10 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
         largest[metric] = float(values[i])
         where[metric] = {k: int(compared[k].iloc[i]) for k in KEY}
     flipped = 0
-    if len(wrong):
-        exact = wrong[[f"exact_{m}" for m in COMPARED]].set_axis(list(COMPARED), axis=1)
-        flipped = int(np.count_nonzero(passes(study, wrong) != passes(study, exact)))
+    if n:  # over every audited sample the exact solver solved: a flip near a limit counts however small
+        solved = compared[compared["exact_solved"]] if "exact_solved" in compared else compared
+        exact = solved[[f"exact_{m}" for m in COMPARED]].set_axis(list(COMPARED), axis=1)
+        flipped = int(np.count_nonzero(passes(study, solved) != passes(study, exact)))
     record = {
         "samples": n,
         "reasons": reasons,
@@ -255,13 +249,19 @@ def verdict(study: Study, compared: pd.DataFrame, folder: str) -> dict:
 
 
 def corrections(compared: pd.DataFrame) -> pd.DataFrame:
-    """The audited samples with the figures the run keeps: the exact ones where the fast
-    path disagrees (``corrected``), its own elsewhere. One row per audited sample, the
-    key, ``corrected`` and every compared metric."""
+    """The audited samples with the figures the run keeps: the exact solver's for every
+    sample it solved (the reference, and the one verdict that counts near a limit, however
+    small the difference), the fast path's where it could not. One row per audited sample:
+    the key, ``corrected`` (it disagreed beyond :data:`TOLERANCE`), ``exact`` (it takes
+    the exact figures) and every compared metric."""
+    solved = (
+        compared["exact_solved"].to_numpy(dtype=bool) if "exact_solved" in compared else np.ones(len(compared), bool)
+    )
     out = compared[KEY].copy()
     out["corrected"] = compared["disagrees"].to_numpy()
+    out["exact"] = solved
     for metric in COMPARED:
-        out[metric] = np.where(out["corrected"], compared[f"exact_{metric}"], compared[metric])
+        out[metric] = np.where(solved, compared[f"exact_{metric}"], compared[metric])
     return out
 
 

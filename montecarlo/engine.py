@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from statsmodels.stats.proportion import proportion_confint
 
-from .kinematics import solve
+from .kinematics import solve_or_nan
 from .perturbation import PerturbationSolver
 from .sampling import BLOCK, block_generator, draw_block
 from .study import Study
@@ -96,8 +96,8 @@ def run_chunk(study: Study, solver: PerturbationSolver | None, chunk: Chunk) -> 
 
     designed = drive.designed_bore_clearance
     if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
-        exact = solve(drive, profile, clearance if bores else None)
-        result = {name: getattr(exact, name) for name in METRICS}
+        # A sample the exact solver cannot solve has NaN figures: it fails every limit.
+        result = solve_or_nan(drive, profile, clearance if bores else None, METRICS)
         result["exact"] = np.ones(chunk.samples, bool)
     else:
         result = _solve_in_batches(solver, profile, clearance + designed if bores else None)

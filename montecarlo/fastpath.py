@@ -476,6 +476,8 @@ def _switches(tables, d, delta, levels, slot, hidden, first, last, switch_angle,
                 if r in (sp, sq):
                     continue
                 ry0, rr0, rc0, ry1, rr1, rc1, rok = _pin_ends(contacts, slot_of, d, a, r, delta)
+                rok = rok and _interpolable(contacts, d, a, slot_of[d, a, r], delta, h, z1)
+                rok = rok and _interpolable(contacts, d, a + 1, slot_of[d, a + 1, r], delta, h, z1)
                 if rok:  # its interpolant first: only a near miss needs the exact contact
                     near = _quintic(ry0, h * rr0, h * h * rc0, ry1, h * rr1, h * h * rc1, u)
                     if near > mu + 0.01 * abs(mu) + 1e-12:

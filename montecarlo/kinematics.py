@@ -577,6 +577,25 @@ def solve(
     )
 
 
+def solve_or_nan(drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, names, **options) -> dict:
+    """:func:`solve` of cases ``(S, z1)``, the figures ``names`` as arrays ``(S,)``, and
+    ``solved`` ``(S,)``: a case the solver cannot solve (:class:`SolverError`) gets NaN
+    figures and ``solved`` False, and the other cases of the batch are not lost."""
+    try:
+        exact = solve(drive, profile_error, bore_error, **options)
+        return {**{name: getattr(exact, name) for name in names}, "solved": np.ones(len(profile_error), bool)}
+    except SolverError:
+        if len(profile_error) == 1:
+            return {**{name: np.full(1, np.nan) for name in names}, "solved": np.zeros(1, bool)}
+    parts = [
+        solve_or_nan(
+            drive, profile_error[i : i + 1], None if bore_error is None else bore_error[i : i + 1], names, **options
+        )
+        for i in range(len(profile_error))
+    ]
+    return {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
+
+
 def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) -> _Envelope:
     """Envelope at one angle per case, ``phi`` (S,)."""
     env = tooth_envelope(drive, phi[:, None], delta, direction)

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import fastpath
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, contact_lobe, flank_contact, nearest_valley, solve
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, contact_lobe, flank_contact, nearest_valley, solve_or_nan
 from .threads import in_slices
 
 _NODES = 14  # Chebyshev nodes of each fit
@@ -456,8 +456,9 @@ class PerturbationSolver:
         elif doubtful.any():
             rows = np.flatnonzero(doubtful)
             extra = None if clearance is None else clearance[rows] - drive.designed_bore_clearance
-            exact = solve(drive, delta[rows], extra, angles_per_pitch=self.exact_angles_per_pitch)
+            # A sample neither can solve gets NaN figures (it then fails every limit).
+            exact = solve_or_nan(drive, delta[rows], extra, list(result), angles_per_pitch=self.exact_angles_per_pitch)
             for name in list(result):
-                result[name][rows] = getattr(exact, name)
+                result[name][rows] = exact[name]
         result["exact"] = doubtful
         return result

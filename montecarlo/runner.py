@@ -146,26 +146,22 @@ EMPIRICAL_KEYS = ("empirical_profile", "empirical_bore")
 
 
 def _copy_study(study: Study, folder: Path) -> None:
-    """The study file into the run folder, with every file it reads (``inputs/``), so that
-    the run folder alone rebuilds its report: the copy names its own copies."""
+    """The study file into the run folder, with the measured values its empirical
+    distributions use (``inputs/``, as read, so exactly what the run's identity hashed):
+    the run folder alone rebuilds its report, the copy naming its own inputs."""
     import re
-    import tomllib
 
     text = study.text
-    tolerances = tomllib.loads(text).get("tolerances", {})
-    for key in EMPIRICAL_KEYS:
-        source = tolerances.get(key)
-        if not isinstance(source, str):
+    for key, distribution in zip(EMPIRICAL_KEYS, (study.profile_distribution, study.bore_distribution), strict=True):
+        if distribution.kind != "empirical":
             continue
-        target = folder / "inputs" / f"{key}.csv"
-        data = (study.path.parent / source).read_bytes()
-        atomic_write(target, lambda p, data=data: p.write_bytes(data))
-        text, count = re.subn(
-            rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, flags=re.M
+        csv = "fraction\n" + "".join(f"{value!r}\n" for value in distribution.fractions)
+        write_text(folder / "inputs" / f"{key}.csv", csv)
+        # The key's line points at the copy; a study that writes it another way (a dotted
+        # key, an inline table) keeps its text, and the report needs the original file.
+        text = re.sub(
+            rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, count=1, flags=re.M
         )
-        # Written some other way (a dotted key, an inline table): beside the copy instead.
-        if count != 1 and not Path(source).is_absolute() and ".." not in Path(source).parts:
-            atomic_write(folder / source, lambda p, data=data: p.write_bytes(data))
     write_text(folder / "study.toml", text)
 
 
@@ -231,11 +227,13 @@ def _checkpoint_ok(path: Path, digest: str, chunk: Chunk, say) -> bool:
         meta = pq.read_schema(path).metadata or {}
         stamp = json.loads(meta.get(CHECKPOINT_KEY, b"{}"))
         rows = pq.ParquetFile(path).metadata.num_rows
-        ok = stamp == {"inputs": digest, "chunk": chunk.key} and rows == chunk.samples
+        ours = stamp == {"inputs": digest, "chunk": chunk.key}
+        ok = ours and rows == chunk.samples
+        why = "written with another --chunk-samples" if ours else "damaged or not this run's"
     except Exception:  # pyarrow raises several kinds on a truncated file
-        ok = False
+        ok, why = False, "damaged or not this run's"
     if not ok:
-        say(f"{path}: damaged or not this run's; computed again")
+        say(f"{path}: {why}; computed again")
         path.unlink()
     return ok
 
@@ -316,19 +314,19 @@ def _solve_chunk(study: Study, chunk: Chunk, parallel: bool = False, exact: bool
 
 
 @contextmanager
-def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[str], None], exact: bool = False):
+def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[str], None], solver: str = "fast"):
     """Yields ``compute(chunks, on_result)``: the chunks solved here, in a pool or on Dask.
 
     A remote scheduler is reached before anything is written, so an unreachable one
     leaves the run folder as it was; a local pool or cluster starts only when there is
     work for it.
     """
-    task = functools.partial(_solve_chunk, exact=exact)
+    task = functools.partial(_solve_chunk, exact=solver == "exact")
     if scheduler is not None:
         from .cluster import client, run_chunks
 
         with client(scheduler, say=say) as c:
-            yield lambda chunks, on_result: run_chunks(c, task, study, chunks, on_result, inputs_digest(study))
+            yield lambda chunks, on_result: run_chunks(c, task, study, chunks, on_result, inputs_digest(study, solver))
         return
 
     def compute(chunks: list[Chunk], on_result) -> None:
@@ -339,7 +337,7 @@ def _executor(study: Study, workers: int, scheduler: str | None, say: Callable[[
                 from .cluster import client, run_chunks
 
                 with client(None, workers, say=say) as c:
-                    run_chunks(c, task, study, chunks, on_result, inputs_digest(study))
+                    run_chunks(c, task, study, chunks, on_result, inputs_digest(study, solver))
                 return
             # At most two chunks per worker in flight, taken in plan order: memory stays
             # bounded by the chunk size however many samples the study has.
@@ -390,7 +388,7 @@ def run_study(
     folder = out / study.name
     say = progress or (lambda message: None)
     exact = solver == "exact"
-    with _executor(study, workers, scheduler, say, exact) as compute, Lock(folder / ".lock"):
+    with _executor(study, workers, scheduler, say, solver) as compute, Lock(folder / ".lock"):
         digest = inputs_digest(study, solver)
         complete = is_complete(folder)
         if complete:
@@ -456,6 +454,7 @@ def run_study(
         chunks_done = time.time()
 
         ordered = sorted(chunks, key=lambda c: (c.profile_grade, c.bore_grade, c.first))
+        _every_sample_once(study, _read(checkpoints, ordered, ["profile_grade", "bore_grade", "sample"]), checkpoints)
         if exact:
             audited, fixes = {"solver": "exact", "samples": 0}, None
         else:
@@ -466,7 +465,6 @@ def run_study(
         audit_done = time.time()
         # One chunk at a time into samples.parquet; only the metrics stay in memory.
         samples = _gather(checkpoints, ordered, folder / "samples.parquet", study, fixes)
-        _every_sample_once(study, samples, checkpoints)
         cells = summarise(study, samples)
         chosen, reason = recommend(study, cells)
         decisions = _decide(study, cells, samples, chosen, checkpoints, ordered, folder, say)
@@ -482,7 +480,7 @@ def run_study(
             "study": study.name,
             "study_file": str(study.path),
             "study_sha256": study.digest,
-            "inputs": inputs_digest(study),
+            "inputs": digest,
             "seed": study.seed,
             "samples_per_combination": study.samples,
             "started": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),
@@ -620,8 +618,9 @@ def _audit_line(study: Study, record: dict) -> str:
     )
     return (
         f"{study.name}: audit: {record['samples']:,} samples re-solved exactly "
-        f"({', '.join(f'{k} {v}' for k, v in record['reasons'].items())}); {record['disagreements']} disagreed "
-        f"and took the exact figures; largest difference {parts}"
+        f"({', '.join(f'{k} {v}' for k, v in record['reasons'].items())}), each taking the exact figures; "
+        f"{record['disagreements']} disagreed beyond the fast path's accuracy, {record['verdicts_changed']} changed "
+        f"pass or fail; largest difference {parts}"
     )
 
 
@@ -630,8 +629,9 @@ def _gather(
 ) -> pd.DataFrame:
     """Write the chunks' samples into ``target`` in order, one chunk in memory at a time,
     with the audit's columns ``audited`` and ``corrected``: the samples in ``fixes``
-    (:func:`montecarlo.audit.corrections`) were audited, and the corrected ones take their
-    exact figures (and their verdict again).
+    (:func:`montecarlo.audit.corrections`) were audited and take the exact figures where
+    the exact solver solved them (and their verdict again); ``corrected`` ones had
+    disagreed beyond the fast path's stated accuracy.
 
     Returns every column but the sampled errors (the per-tooth lists are most of the
     bytes), which is all the summary needs.
@@ -650,8 +650,8 @@ def _gather(
             here = cell[(cell["sample"] >= sample[0]) & (cell["sample"] <= sample[-1])]
             rows = np.searchsorted(sample, here["sample"].to_numpy())
             audited[rows] = True
-            fix = here["corrected"].to_numpy()
-            corrected[rows[fix]] = True
+            corrected[rows[here["corrected"].to_numpy()]] = True
+            fix = here["exact"].to_numpy()  # every sample the exact solver solved takes its figures
             if fix.any():
                 columns = {}
                 for name in METRICS:

@@ -201,20 +201,44 @@ def test_a_run_that_disagrees_everywhere_stops_keeps_its_chunks_and_runs_exactly
 
 
 def test_a_sample_the_exact_solver_cannot_solve_keeps_its_fast_figures(small, monkeypatch):
+    from montecarlo import kinematics
     from montecarlo.kinematics import SolverError
 
-    real = audit.solve
+    real = kinematics.solve
 
-    def fails_on_the_second(drive, profile, bore):
+    def fails_on_the_second(drive, profile, bore, **options):
         if any(np.array_equal(row, second) for row in profile):  # a batch holding it fails whole
             raise SolverError("a switch that does not settle")
-        return real(drive, profile, bore)
+        return real(drive, profile, bore, **options)
 
     rng = np.random.default_rng(2)
     profile = rng.uniform(0, 0.004, (3, small.drive.z1))
     bore = rng.uniform(0, 0.005, (3, small.drive.output.output_pins))
     second = profile[1]
-    monkeypatch.setattr(audit, "solve", fails_on_the_second)
+    monkeypatch.setattr(kinematics, "solve", fails_on_the_second)
     exact = audit.solve_exactly(small, profile, bore)
     assert exact["solved"].tolist() == [True, False, True]
     assert np.isnan(exact["lost_motion_arcmin"][1]) and np.isfinite(exact["lost_motion_arcmin"][[0, 2]]).all()
+
+
+def test_a_sample_the_exact_solver_cannot_solve_is_no_disagreement():
+    # Its fast fluctuation ∞ against the exact solver's NaN: kept as it was, not "corrected".
+    compared = _audited(np.full(3, 2.0), np.full(3, 2.0), fast_fluct=np.array([np.inf, 1.0, 1.0]))
+    frame = compared.drop(columns=["tip_event", "disagrees"])
+    frame["exact_fluctuation_percent"] = [np.nan, 1.0, 1.0]
+    frame["exact_solved"] = [False, True, True]
+    compared = audit.compare(frame)
+    assert not compared["disagrees"].any()
+    fixes = audit.corrections(compared)
+    assert np.isinf(fixes["fluctuation_percent"].iloc[0]) and fixes["exact"].tolist() == [False, True, True]
+
+
+def test_every_audited_sample_takes_the_exact_verdict_however_small_the_difference(small):
+    # Fluctuation limit 3 %: fast 2.995 (passes), exact 3.005 (fails), 0.33 % apart, inside
+    # the 0.5 % tolerance: no disagreement, but the verdict is the exact solver's.
+    compared = _audited(np.full(2, 1.0), np.full(2, 1.0), fast_fluct=np.array([2.995, 1.0]),
+                        exact_fluct=np.array([3.005, 1.0]))  # fmt: skip
+    assert not compared["disagrees"].any()
+    record = audit.verdict(small, compared, "folder")
+    assert record["verdicts_changed"] == 1 and record["disagreements"] == 0
+    assert audit.corrections(compared)["fluctuation_percent"].iloc[0] == 3.005

@@ -223,3 +223,23 @@ def test_report_of_a_damaged_run_folder_names_the_file(tmp_path, capsys):
     assert main(["report", str(folder)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "summary.json: damaged" in err
+
+
+def test_an_exact_run_is_skipped_by_if_changed_when_unchanged(tmp_path):
+    study = write_study(tmp_path)
+    out = tmp_path / "out"
+    options = ["--samples", "100", "--quiet", "--solver", "exact"]
+    assert main(["run", str(study), "--out", str(out), *options]) == 0
+    stamp = (out / "small" / "provenance.json").read_text()
+    assert json.loads(stamp)["inputs"] == runner.inputs_digest(load_study(study).with_samples(100), "exact")
+    assert main(["run", str(study), "--out", str(out), *options, "--if-changed"]) == 0
+    assert (out / "small" / "provenance.json").read_text() == stamp  # skipped, not run again
+
+
+def test_a_file_named_for_a_distribution_the_study_does_not_use_is_not_read(tmp_path):
+    from studies import SMALL
+
+    text = SMALL.replace('distribution = "uniform"', 'distribution = "uniform"\nempirical_profile = "gone.csv"')
+    study = write_study(tmp_path, text)
+    _run(study, tmp_path / "out")
+    assert not (tmp_path / "out" / "small" / "inputs").exists()
