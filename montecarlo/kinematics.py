@@ -64,10 +64,6 @@ def pin_centre_curve(drive: Drive, theta: np.ndarray) -> tuple[np.ndarray, np.nd
     return a - b, 1j * (a - n * b), -(a - n * n * b)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.imag(np.conj(a) * b)
-
-
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.real(np.conj(a) * b)
 

@@ -52,23 +52,18 @@ class RunRefused(InputError):
 def write_parquet(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
     """Write a Parquet file atomically; ``stamp`` goes into its metadata (:data:`CHECKPOINT_KEY`)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    if stamp is not None:
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}), CHECKPOINT_KEY: json.dumps(stamp)})
-    atomic_write(path, lambda p: pq.write_table(table, p))
+    _write_table(path, pa.Table.from_pandas(frame, preserve_index=False), stamp)
 
 
 def write_samples(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
-    """Write a chunk's samples atomically, the sampled errors as fixed-size lists (one
-    value per lobe, per bore): arrow builds those from one array, eight times faster
+    """:func:`write_parquet` for a chunk's samples, the sampled errors as fixed-size lists
+    (one value per lobe, per bore): arrow builds those from one array, eight times faster
     than from a list of arrays."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     table = pa.Table.from_pandas(frame.drop(columns=list(ERRORS)), preserve_index=False)
-    for position, name in zip((3, 4), ERRORS, strict=True):
+    for name in ERRORS:  # back in the frame's column order
         values = np.stack(frame[name].to_numpy()) if len(frame) else np.empty((0, 0))
         width = values.shape[1]
         column = (
@@ -76,7 +71,13 @@ def write_samples(path: Path, frame: pd.DataFrame, stamp: dict | None = None) ->
             if width
             else pa.array([[] for _ in range(len(frame))], pa.list_(pa.float64()))
         )
-        table = table.add_column(position, name, column)
+        table = table.add_column(frame.columns.get_loc(name), name, column)
+    _write_table(path, table, stamp)
+
+
+def _write_table(path: Path, table, stamp: dict | None) -> None:
+    import pyarrow.parquet as pq
+
     if stamp is not None:
         table = table.replace_schema_metadata({**(table.schema.metadata or {}), CHECKPOINT_KEY: json.dumps(stamp)})
     atomic_write(path, lambda p: pq.write_table(table, p))
