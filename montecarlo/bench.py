@@ -9,8 +9,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .cases import write_atomically
-from .reproduce import paper_cases
+from .io.cases import write_atomically
+from .paper.reproduce import paper_cases
 
 
 def paper_cells_csv(path: Path) -> int:
@@ -27,7 +27,7 @@ def bench_paper_cells(repeats: int = 3) -> dict[str, float]:
     Runs the command in a fresh interpreter (start-up included) ``repeats`` times and
     reports the best and the median, with the in-process solve time for comparison.
     """
-    from .cases import evaluate, read_cases
+    from .io.cases import evaluate, read_cases
 
     with tempfile.TemporaryDirectory() as folder:
         source = Path(folder) / "paper_cells.csv"
@@ -60,10 +60,10 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 64, run_sample
     import numba
     import numpy as np
 
-    from .audit import relative_difference
-    from .engine import Chunk, fast_solver, run_chunk
-    from .kinematics import solve
-    from .sampling import BLOCK, block_generator, draw_block
+    from .mc.audit import relative_difference
+    from .mc.chunks import Chunk, fast_solver, run_chunk
+    from .mc.sampling import BLOCK, block_generator, draw_block
+    from .model.kinematics import solve
 
     study = bench_study(max(samples, run_samples))
     drive = study.drive
@@ -79,9 +79,9 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 64, run_sample
         for b in range(-(-samples // BLOCK))
     ]  # fmt: skip
     profile = np.concatenate([b.profile for b in blocks])[:samples]
-    clearance = np.concatenate([b.bore for b in blocks])[:samples]
+    bore_error = np.concatenate([b.bore for b in blocks])[:samples]
     start = time.perf_counter()
-    solver.solve(profile[:2], clearance[:2])  # compiles the kernels, or loads them from numba's cache
+    solver.solve(profile[:2], bore_error[:2])  # compiles the kernels, or loads them from numba's cache
     warm_up = time.perf_counter() - start
 
     def best_rate(parallel: bool, count: int) -> tuple[float, dict]:
@@ -89,15 +89,15 @@ def bench_monte_carlo(samples: int = 20_000, exact_samples: int = 64, run_sample
         times, result = [], {}
         for _ in range(3):
             start = time.perf_counter()
-            result = solver.solve(profile[:count], clearance[:count])
+            result = solver.solve(profile[:count], bore_error[:count])
             times.append(time.perf_counter() - start)
         return count / min(times), result
 
     fast_rate, fast = best_rate(True, samples)
     thread_rate, _ = best_rate(False, min(samples, 5000))
-    solve(drive, profile[:2], clearance[:2])  # the exact solver's kernels, compiled or loaded
+    solve(drive, profile[:2], bore_error[:2])  # the exact solver's kernels, compiled or loaded
     start = time.perf_counter()
-    exact = solve(drive, profile[:exact_samples], clearance[:exact_samples])
+    exact = solve(drive, profile[:exact_samples], bore_error[:exact_samples])
     exact_rate = exact_samples / (time.perf_counter() - start)
     agreement = {}
     for name in ("fluctuation_percent", "lost_motion_arcmin", "dphi_rad"):
@@ -122,15 +122,15 @@ def bench_tip_events(samples: int = 2000, seed: int = 5) -> list[dict]:
 
     The Table 1 drive at IT6/IT7 and IT7/IT7 with a different error on every tooth and
     bore: ``samples`` samples each through the fast path, and the tip events among them
-    (rigid fluctuation of 50 % or more, :data:`montecarlo.audit.TIP_EVENT`) through the
-    exact solver, compared as the run-time audit compares them (:func:`montecarlo.audit.compare`).
+    (rigid fluctuation of 50 % or more, :data:`montecarlo.mc.audit.TIP_EVENT`) through the
+    exact solver, compared as the run-time audit compares them (:func:`montecarlo.mc.audit.compare`).
     """
     import numpy as np
     import pandas as pd
 
-    from . import audit
-    from .engine import fast_solver
-    from .sampling import BLOCK, block_generator, draw_block
+    from .mc import audit
+    from .mc.chunks import fast_solver
+    from .mc.sampling import BLOCK, block_generator, draw_block
 
     study = bench_study(samples)
     solver = fast_solver(study.replace(profile_grades=(6, 7), bore_grades=(6, 7)))
@@ -162,9 +162,9 @@ def bench_tip_events(samples: int = 2000, seed: int = 5) -> list[dict]:
 
 def bench_study(samples: int):
     """The benchmark study: Table 1 drive, IT7/IT7, uniform and fully per-tooth errors."""
-    from .reproduce import table1_drive
-    from .sampling import Distribution
-    from .study import Limits, Study
+    from .mc.sampling import Distribution
+    from .mc.study import Limits, Study
+    from .paper.reproduce import table1_drive
 
     return Study(
         path=Path("<bench>"), text="", name="bench", title="bench", seed=1, samples=samples, drive=table1_drive(43),

@@ -145,7 +145,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from .cases import evaluate_file
+    from .io.cases import evaluate_file
 
     count = evaluate_file(args.cases, args.output, args.angles_per_pitch)
     print(f"{count} cases solved -> {args.output}", file=sys.stderr)
@@ -153,9 +153,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from .cases import write_atomically
-    from .files import output_path
-    from .reproduce import COLUMNS, cell_row, format_table, reproduce
+    from .io.cases import write_atomically
+    from .io.files import output_path
+    from .paper.reproduce import COLUMNS, cell_row, format_table, reproduce
 
     target = output_path(args.output)
     cells = reproduce(args.angles_per_pitch)
@@ -166,7 +166,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _study_files(paths: Sequence[Path]) -> list[Path]:
-    from .study import StudyError
+    from .errors import StudyError
 
     files: list[Path] = []
     for path in paths:
@@ -185,12 +185,12 @@ def _study_files(paths: Sequence[Path]) -> list[Path]:
 def _run(args: argparse.Namespace) -> int:
     import logging
 
-    from .report import write_index, write_report
-    from .runner import run_study
-    from .study import load_study
+    from .io.study import load_study
+    from .report.html import write_index, write_report
+    from .run.runner import run_study
 
     if args.scheduler is not None:
-        from .cluster import check_address, require_dask
+        from .run.cluster import check_address, require_dask
 
         check_address(args.scheduler)
         require_dask()
@@ -200,7 +200,7 @@ def _run(args: argparse.Namespace) -> int:
         studies = [study.with_samples(args.samples) for study in studies]
     names = [s.name for s in studies]
     if len(set(names)) != len(names):
-        from .study import StudyError
+        from .errors import StudyError
 
         duplicate = next(n for n in names if names.count(n) > 1)
         raise StudyError(f"study.name: {duplicate!r} is used by two study files; run folders would collide")
@@ -241,11 +241,11 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .report import write_index, write_report
+    from .report.html import write_index, write_report
 
     for folder in args.runs:
         if not folder.is_dir():
-            from .report import ReportError
+            from .report.html import ReportError
 
             raise ReportError(f"{folder}: no such run folder")
     for folder in args.runs:
@@ -257,9 +257,10 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _allowable(args: argparse.Namespace) -> int:
-    from .analysis import AnalysisError, allowable_bore, allowable_for_yield, allowable_profile
-    from .study import load_study
-    from .tolerances import profile_zone
+    from .analysis.allowable import allowable_bore, allowable_for_yield, allowable_profile
+    from .errors import AnalysisError
+    from .io.study import load_study
+    from .model.tolerances import profile_zone
 
     study = load_study(args.study)
     drive = study.drive

@@ -6,5 +6,17 @@ class InputError(ValueError):
 
 
 class AuditStopped(RuntimeError):
-    """The fast path disagrees with the exact solver systematically (:mod:`montecarlo.audit`);
+    """The fast path disagrees with the exact solver systematically (:mod:`montecarlo.mc.audit`);
     the message says what to do. The run's finished work stays on disk. Exit code 3."""
+
+
+class StudyError(InputError):
+    """A bad study file; the message is one line naming file and key."""
+
+
+class AnalysisError(InputError):
+    """A question this drive cannot answer (say, a limit the profile error alone breaks)."""
+
+
+class RunRefused(InputError):
+    """The run folder is locked by another run, or holds a complete run (without force)."""

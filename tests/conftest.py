@@ -22,7 +22,7 @@ def published_table(name: str) -> list[dict[str, str]]:
     if path.exists():
         text = path.read_text(encoding="utf-8")
     else:
-        text = resources.files("montecarlo.data").joinpath(name).read_text(encoding="utf-8")
+        text = resources.files("montecarlo.paper.data").joinpath(name).read_text(encoding="utf-8")
     return list(csv.DictReader(text.splitlines()))
 
 

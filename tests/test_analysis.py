@@ -7,30 +7,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from montecarlo.analysis import (
-    AnalysisError,
-    allowable_bore,
-    allowable_for_yield,
-    allowable_profile,
-    contributions,
-    cost_per_conforming,
-    fit_backlash_surface,
-    fit_fluctuation_model,
-    fit_yield_model,
-    one_off_quote,
-    paper_surface,
-    pareto,
-    stack_views,
-    uniform_grid,
-    units_to_make,
-)
+from montecarlo.analysis.allowable import allowable_bore, allowable_for_yield, allowable_profile
+from montecarlo.analysis.contributions import contributions
+from montecarlo.analysis.decisions import cost_per_conforming, one_off_quote, pareto, recommend, units_to_make
+from montecarlo.analysis.surfaces import fit_backlash_surface, fit_fluctuation_model, fit_yield_model, uniform_grid
+from montecarlo.analysis.views import stack_views
 from montecarlo.cli import main
-from montecarlo.engine import recommend
-from montecarlo.kinematics import solve
-from montecarlo.reproduce import table1_drive
-from montecarlo.sampling import Distribution
-from montecarlo.study import load_study
-from montecarlo.tolerances import bore_zone, profile_zone
+from montecarlo.errors import AnalysisError
+from montecarlo.io.study import load_study
+from montecarlo.mc.sampling import Distribution
+from montecarlo.model.kinematics import solve
+from montecarlo.model.tolerances import bore_zone, profile_zone
+from montecarlo.paper.reproduce import paper_surface, table1_drive
 from studies import write_study
 
 # --------------------------------------------------------------------------- fits
@@ -297,8 +285,8 @@ def test_allowable_command_bad_input_is_one_line_and_exit_2(tmp_path, capsys, ar
 
 
 def test_worst_case_search_beats_the_uniform_case_and_its_start(small):
-    from montecarlo.analysis import worst_case_search
-    from montecarlo.sampling import block_generator, draw_block
+    from montecarlo.analysis.worst import worst_case_search
+    from montecarlo.mc.sampling import block_generator, draw_block
 
     pz, bz = small.zones(8, 7)
     start = draw_block(block_generator(1, 8, 7, 0), 1, 25, 6, pz, bz, Distribution(), Distribution(), 1.0)
@@ -317,7 +305,7 @@ def test_worst_case_search_beats_the_uniform_case_and_its_start(small):
 def test_fluctuation_model_of_the_exact_grid_depends_on_delta_over_m():
     # Scaling a drive and its error by the same factor leaves the fluctuation unchanged,
     # so the fitted exponents of δ and m must be opposite.
-    from montecarlo.analysis import fluctuation_grid
+    from montecarlo.analysis.surfaces import fluctuation_grid
 
     fit = fit_fluctuation_model(fluctuation_grid(modules=(1.0, 2.0), tooth_counts=(9, 25, 43)))
     p, q = fit.coefficients["p"], fit.coefficients["q"]

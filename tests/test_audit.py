@@ -6,10 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from montecarlo import audit, runner
 from montecarlo.cli import main
 from montecarlo.errors import AuditStopped
-from montecarlo.study import load_study
+from montecarlo.io.study import load_study
+from montecarlo.mc import audit
+from montecarlo.run import executors, runner
 from studies import write_study
 
 
@@ -157,8 +158,8 @@ class _Skewed:
 
 
 def _skew(monkeypatch, factor, which):
-    solver_of = runner._solver_of
-    monkeypatch.setattr(runner, "_solver_of", lambda study: _Skewed(solver_of(study), factor, which))
+    solver_of = executors.solver_of
+    monkeypatch.setattr(executors, "solver_of", lambda study: _Skewed(solver_of(study), factor, which))
 
 
 def test_a_run_corrects_what_the_audit_finds_wrong(tmp_path, monkeypatch, small):
@@ -201,8 +202,8 @@ def test_a_run_that_disagrees_everywhere_stops_keeps_its_chunks_and_runs_exactly
 
 
 def test_a_sample_the_exact_solver_cannot_solve_keeps_its_fast_figures(small, monkeypatch):
-    from montecarlo import kinematics
-    from montecarlo.kinematics import SolverError
+    from montecarlo.model import kinematics
+    from montecarlo.model.kinematics import SolverError
 
     real = kinematics.solve
 

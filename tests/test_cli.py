@@ -135,8 +135,7 @@ def test_reproduce_writes_every_cell(tmp_path, capsys):
 
 
 def test_a_byte_order_mark_is_read_alike_in_every_text_file(tmp_path):
-    from montecarlo.sampling import read_fractions
-    from montecarlo.study import load_study
+    from montecarlo.io.study import load_study, read_fractions
     from studies import SMALL
 
     cases = tmp_path / "cases.csv"
@@ -151,7 +150,7 @@ def test_a_byte_order_mark_is_read_alike_in_every_text_file(tmp_path):
 
 
 def test_empirical_csv_errors_name_the_line_of_the_file(tmp_path):
-    from montecarlo.sampling import read_fractions
+    from montecarlo.io.study import read_fractions
 
     fractions = tmp_path / "fractions.csv"
     fractions.write_text("fraction\n0.25\n\n\n3_0\n", encoding="utf-8")  # blank lines 3 and 4

@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from montecarlo.cli import main
-from montecarlo.runner import run_study
-from montecarlo.study import load_study
+from montecarlo.io.study import load_study
+from montecarlo.run.runner import run_study
 from studies import SMALL, write_study
 
 distributed = pytest.importorskip("distributed")

@@ -18,7 +18,7 @@ def test_every_cited_section_of_the_model_document_exists():
     sections = _sections()
     assert {"1", "3.5", "5.2", "6.1", "9"} <= sections  # the document has its numbered sections
     cited = []
-    for path in [*ROOT.joinpath("montecarlo").glob("*.py"), *ROOT.joinpath("templates").glob("*.html"),
+    for path in [*ROOT.joinpath("montecarlo").rglob("*.py"), *ROOT.joinpath("templates").glob("*.html"),
                  *ROOT.joinpath("tests").glob("*.py"), ROOT / "README.md"]:  # fmt: skip
         for match in CITATION.finditer(path.read_text(encoding="utf-8")):
             cited += [(path.name, number) for number in match.groups() if number]
@@ -28,5 +28,5 @@ def test_every_cited_section_of_the_model_document_exists():
 
 
 def test_no_file_cites_the_specification_outside_the_repository():
-    for path in [*ROOT.joinpath("montecarlo").glob("*.py"), *ROOT.joinpath("templates").glob("*.html")]:
+    for path in [*ROOT.joinpath("montecarlo").rglob("*.py"), *ROOT.joinpath("templates").glob("*.html")]:
         assert "MODEL.md" not in path.read_text(encoding="utf-8"), path.name

@@ -4,13 +4,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from montecarlo.engine import Chunk, fast_solver, passes, plan, recommend, run_chunk, summarise
-from montecarlo.geometry import Drive
-from montecarlo.kinematics import solve
-from montecarlo.perturbation import PerturbationSolver
-from montecarlo.reproduce import table1_drive
-from montecarlo.sampling import Distribution
-from montecarlo.study import load_study
+from montecarlo.analysis.decisions import recommend
+from montecarlo.fast.solver import FastSolver
+from montecarlo.io.study import load_study
+from montecarlo.mc.chunks import Chunk, fast_solver, plan, run_chunk
+from montecarlo.mc.sampling import Distribution
+from montecarlo.mc.yields import passes, summarise
+from montecarlo.model.geometry import Drive
+from montecarlo.model.kinematics import solve
+from montecarlo.paper.reproduce import table1_drive
 from studies import write_study
 
 
@@ -52,7 +54,7 @@ def test_fast_path_matches_the_exact_solver(drive, zone, bores):
     rng = np.random.default_rng(21)
     profile = rng.uniform(0, zone, (8, drive.z1))
     clearance = rng.uniform(0, bores, (8, drive.output.output_pins)) if drive.output else None
-    fast = PerturbationSolver(drive, zone, angles_per_pitch=max(32, int(np.ceil(1024 / drive.ring_pins))))
+    fast = FastSolver(drive, zone, angles_per_pitch=max(32, int(np.ceil(1024 / drive.ring_pins))))
     result = fast.solve(profile, clearance)
     exact = solve(drive, profile, clearance)
     # The issue's accuracy: fluctuation within 0.5 %, lost motion within 0.1 %.
@@ -119,15 +121,14 @@ def test_chunk_size_does_not_change_the_samples(small, small_solver):
 
 
 def test_batched_fast_solve_equals_one_solve(small, small_solver):
-    from montecarlo.engine import SOLVE_BATCH, _solve_in_batches
-    from montecarlo.sampling import block_generator, draw_block
+    from montecarlo.mc.chunks import SOLVE_BATCH, _solve_in_batches
+    from montecarlo.mc.sampling import block_generator, draw_block
 
     pz, bz = small.zones(8, 7)
     count = SOLVE_BATCH + 40
     errors = draw_block(block_generator(5, 8, 7, 0), count, 25, 6, pz, bz, Distribution(), Distribution(), 0.3)
-    clearance = errors.bore + small.drive.designed_bore_clearance
-    whole = small_solver.solve(errors.profile, clearance)
-    batched = _solve_in_batches(small_solver, errors.profile, clearance)
+    whole = small_solver.solve(errors.profile, errors.bore)
+    batched = _solve_in_batches(small_solver, errors.profile, errors.bore)
     for name in whole:
         np.testing.assert_array_equal(batched[name], whole[name], err_msg=name)
 
@@ -140,7 +141,7 @@ def _table1_samples(count, seed=3):
 
 def test_threads_do_not_change_the_fast_path():
     drive, profile, clearance = _table1_samples(64)
-    solver = PerturbationSolver(drive, 0.02, bore_limit=0.0105)
+    solver = FastSolver(drive, 0.02, bore_limit=0.0105)
     together = solver.solve(profile, clearance)
     solver.parallel = False
     alone = solver.solve(profile, clearance)
@@ -152,8 +153,8 @@ def test_bore_bounds_only_skip_bores_that_cannot_bind():
     # Bounds tabulated for the samples' clearances prune the bores; tabulated for a
     # smaller range they cannot be used, and every bore is evaluated everywhere.
     drive, profile, clearance = _table1_samples(64, seed=4)
-    pruned = PerturbationSolver(drive, 0.02, bore_limit=0.0105).solve(profile, clearance)
-    everything = PerturbationSolver(drive, 0.02, bore_limit=0.001)
+    pruned = FastSolver(drive, 0.02, bore_limit=0.0105).solve(profile, clearance)
+    everything = FastSolver(drive, 0.02, bore_limit=0.001)
     everything._bores_high = clearance.max() + 1.0  # tables for a range below the samples' clearances
     everything._bores = everything._bore_tables(0.001)
     full = everything.solve(profile, clearance)
@@ -166,7 +167,7 @@ def test_lost_motion_is_over_one_input_turn():
     # past 2π: the grid reaches half a step beyond the turn, and the fast path once
     # took its play there (1.04 % above the exact solver's).
     from montecarlo.bench import bench_study
-    from montecarlo.sampling import BLOCK, block_generator, draw_block
+    from montecarlo.mc.sampling import BLOCK, block_generator, draw_block
 
     study = bench_study(2500)
     pz, bz = study.zones(7, 7)
@@ -181,7 +182,7 @@ def _table1_sample(seed: int, profile_grade: int, bore_grade: int, sample: int):
     """Sample ``sample`` of a run of the Table 1 drive with a different error on every
     tooth and bore (uniform, tooth_to_tooth = 1), as ``montecarlo run`` draws it."""
     from montecarlo.bench import bench_study
-    from montecarlo.sampling import BLOCK, block_generator, draw_block
+    from montecarlo.mc.sampling import BLOCK, block_generator, draw_block
 
     study = bench_study(BLOCK)
     pz, bz = study.zones(profile_grade, bore_grade)
@@ -228,7 +229,7 @@ def test_fast_path_agrees_with_the_exact_solver_on_tip_events():
     # events (rigid fluctuation >= 50 %). On those, every figure must agree as on any other
     # sample: lost motion 0.1 % (the audit's tolerance), the fluctuation a tip event in both.
     from montecarlo.bench import bench_study
-    from montecarlo.sampling import BLOCK, block_generator, draw_block
+    from montecarlo.mc.sampling import BLOCK, block_generator, draw_block
 
     study = bench_study(2000)
     pz, bz = study.zones(7, 7)

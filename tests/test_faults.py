@@ -11,9 +11,11 @@ import json
 import pandas as pd
 import pytest
 
-from montecarlo import analysis, audit, runner
+from montecarlo.analysis.overview import analyse_run
 from montecarlo.cli import main
-from montecarlo.study import load_study
+from montecarlo.io.study import load_study
+from montecarlo.mc import audit
+from montecarlo.run import runner
 from studies import write_study
 
 SAMPLES = ["--samples", "1000", "--chunk-samples", "500", "--quiet"]  # 2 combinations × 2 chunks
@@ -84,7 +86,7 @@ def stopped(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "analyse_run", stop)
     with pytest.raises(Interrupted):
         _run(study, tmp_path / "out")
-    monkeypatch.setattr(runner, "analyse_run", analysis.analyse_run)
+    monkeypatch.setattr(runner, "analyse_run", analyse_run)
     return study, tmp_path / "out" / "small"
 
 

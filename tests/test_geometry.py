@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from montecarlo.geometry import Drive, GeometryError, OutputMechanism
+from montecarlo.model.geometry import Drive, GeometryError, OutputMechanism
 
 # Seed Table 4 (m = 1.5, rc* = 1, x = 0.3): z1 -> (ring pitch radius r2 = R, a_w = e,
 # rw1, rw2, h). Printed to 3 decimals; the formulas are exact.

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from montecarlo.geometry import Drive
-from montecarlo.kinematics import ARCMIN_PER_RAD, actual_curve, solve, tooth_envelope
-from montecarlo.reproduce import table1_drive
+from montecarlo.model.geometry import Drive
+from montecarlo.model.kinematics import ARCMIN_PER_RAD, actual_curve, solve, tooth_envelope
+from montecarlo.paper.reproduce import table1_drive
 
 
 def fluctuation_cells(rows):
@@ -257,7 +257,7 @@ def test_tip_impacts_are_found_at_any_resolution():
 def _bench_sample(seed, profile_grade, bore_grade, sample):
     """A fully per-tooth sample of the Table 1 drive, as a run draws it."""
     from montecarlo.bench import bench_study
-    from montecarlo.sampling import BLOCK, Distribution, block_generator, draw_block
+    from montecarlo.mc.sampling import BLOCK, Distribution, block_generator, draw_block
 
     study = bench_study(BLOCK)
     pz, bz = study.zones(profile_grade, bore_grade)
@@ -268,7 +268,7 @@ def _bench_sample(seed, profile_grade, bore_grade, sample):
 
 def _dense_play(drive, profile, bore, count):
     """Lost motion [arcmin] from the exact envelopes on ``count`` angles over the turn."""
-    from montecarlo.kinematics import _output_range
+    from montecarlo.model.kinematics import _output_range
 
     phi = np.linspace(0.0, 2 * np.pi, count + 1)[None, :]
     clearance = bore + drive.designed_bore_clearance

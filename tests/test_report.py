@@ -115,6 +115,24 @@ def test_report_command_rebuilds_the_report_from_stored_results(run, capsys):
     assert pypdf.PdfReader(run / "report.pdf").pages
 
 
+def test_the_report_is_made_from_the_run_files_alone(run, tmp_path):
+    # summary.json describes the study as run (drive, zones, distributions, units): the
+    # report needs neither the study file nor its copy.
+    import shutil
+
+    folder = tmp_path / "copy"
+    shutil.copytree(run, folder)
+    (folder / "study.toml").unlink()
+    (folder / "report.html").unlink()
+    assert main(["report", str(folder)]) == 0
+    assert (folder / "report.html").read_text(encoding="utf-8") == (run / "report.html").read_text(encoding="utf-8")
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    assert summary["units"]["lost_motion_arcmin"] == "arcmin"
+    assert summary["drive"]["z1"] == 25 and summary["tolerances"]["tooth_to_tooth"] == 0.3
+    assert summary["tolerances"]["profile_distribution"]["kind"] == "uniform"
+    assert set(summary["tolerances"]["zones_mm"]) == {"6-7", "8-7"}
+
+
 def test_report_command_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["report", str(tmp_path / "empty")]) == 2

@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 
 from montecarlo.cli import main
-from montecarlo.runner import Lock, RunRefused
+from montecarlo.errors import RunRefused
+from montecarlo.run.lock import Lock
 from studies import SMALL, write_study
 
 RUN = [sys.executable, "-m", "montecarlo", "run"]
@@ -105,7 +106,7 @@ def test_simultaneous_starts_take_the_lock_once(tmp_path):
 HOLD = """
 import sys, time
 from pathlib import Path
-from montecarlo.runner import Lock
+from montecarlo.run.lock import Lock
 with Lock(Path(sys.argv[1])):
     print("held", flush=True)
     time.sleep(60)
@@ -114,7 +115,8 @@ with Lock(Path(sys.argv[1])):
 TRY = """
 import sys, time
 from pathlib import Path
-from montecarlo.runner import Lock, RunRefused
+from montecarlo.errors import RunRefused
+from montecarlo.run.lock import Lock
 print("ready", flush=True)
 while not Path(sys.argv[2]).exists():
     time.sleep(0.002)
@@ -130,7 +132,7 @@ except RunRefused:
 def test_a_run_folder_rebuilds_its_report_without_the_files_the_study_read(tmp_path, monkeypatch):
     # Issue 16: an empirical CSV named by a relative path; the report re-read the copied
     # study, whose path then pointed nowhere, and every rerun exited 2.
-    from montecarlo.study import load_study
+    from montecarlo.io.study import load_study
 
     source = tmp_path / "study"
     (source / "measured").mkdir(parents=True)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from montecarlo.sampling import BLOCK, Distribution, block_generator, draw_block
+from montecarlo.mc.sampling import BLOCK, Distribution, block_generator, draw_block
 
 
 def test_uniform_errors_fill_the_zone():
@@ -77,7 +77,7 @@ def test_sobol_blocks_are_reproducible_and_more_even_than_random():
 def test_sobol_replicate_interval_covers_a_known_probability_at_its_rate():
     import pandas as pd
 
-    from montecarlo.engine import _replicate_interval
+    from montecarlo.mc.yields import _replicate_interval
 
     p, replicates, trials, covered = 0.3, 4, 200, 0
     uniform = Distribution()

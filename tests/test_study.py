@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from montecarlo.study import default_cost, load_study
+from montecarlo.io.study import load_study
+from montecarlo.mc.study import default_cost
 from studies import SMALL, write_study
 
 

@@ -4,16 +4,9 @@ import math
 
 import pytest
 
-from montecarlo.geometry import Drive
-from montecarlo.reproduce import table1_drive
-from montecarlo.tolerances import (
-    GRADES,
-    ToleranceError,
-    bore_zone,
-    grade_name,
-    profile_zone,
-    standard_tolerance,
-)
+from montecarlo.model.geometry import Drive
+from montecarlo.model.tolerances import GRADES, ToleranceError, bore_zone, grade_name, profile_zone, standard_tolerance
+from montecarlo.paper.reproduce import table1_drive
 
 # Seed Tables 5–8: profile error [mm] by module, z1 (columns) and IT5..IT9 (rows).
 TOOTH_COUNTS = (9, 25, 43, 53, 117)
@@ -121,5 +114,5 @@ def test_published_copy_matches_shared():
     if not SHARED_DATA.exists():
         pytest.skip("no shared/ beside this checkout")
     for path in SHARED_DATA.glob("csoban2022_*.csv"):
-        packaged = resources.files("montecarlo.data").joinpath(path.name).read_text(encoding="utf-8")
+        packaged = resources.files("montecarlo.paper.data").joinpath(path.name).read_text(encoding="utf-8")
         assert packaged == path.read_text(encoding="utf-8"), path.name

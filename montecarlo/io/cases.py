@@ -1,0 +1,208 @@
+"""Case tables for ``montecarlo evaluate``: reading, validation, evaluation, writing.
+
+One row is one drive with a uniform profile error and, optionally, an output
+mechanism with a uniform bore clearance. Columns (units in the names):
+
+- ``z1`` and either the module form ``module_mm, addendum_factor, pin_factor`` or the
+  direct form ``pin_circle_radius_mm, eccentricity_mm, pin_radius_mm``;
+- ``profile_error_mm``: inward offset of every lobe;
+- optionally ``output_pins, output_pin_diameter_mm, bolt_circle_diameter_mm,
+  bore_diameter_mm`` (all four or none) and ``bore_error_mm`` (radial clearance of
+  every bore beyond nominal, default 0).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.geometry import Drive
+from ..model.kinematics import max_profile_error, solve
+from .drive_keys import DRIVE_KEYS, MECHANISM, read_drive
+from .files import atomic_write, output_path
+from .text import ENCODING, decimal
+
+KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm")
+RESULTS = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
+
+
+class CaseError(InputError):
+    """A bad case file: the message names the file, the line and the column."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One validated row."""
+
+    line: int
+    values: dict[str, str]
+    drive: Drive
+    profile_error: float
+    bore_error: float
+
+
+def _number(path: Path, line: int, column: str, text: str) -> float:
+    value = decimal(text)
+    if value is None:  # float() would also take '3_0' (30), '١٢'
+        word = text.strip().lower().lstrip("+-")
+        kind = "a finite number" if word in ("nan", "inf", "infinity") else "a number"
+        raise CaseError(f"{path}:{line}: column {column}: {text!r} is not {kind}")
+    if not math.isfinite(value):  # an exponent past the range of a float
+        raise CaseError(f"{path}:{line}: column {column}: {text!r} is not a finite number")
+    return value
+
+
+def _whole(path: Path, line: int, column: str, text: str) -> int:
+    value = _number(path, line, column, text)
+    if value != int(value):
+        raise CaseError(f"{path}:{line}: column {column}: {text!r} is not a whole number")
+    return int(value)
+
+
+class _Row:
+    """One row's cells as a :class:`~montecarlo.io.drive_keys.DriveSource`."""
+
+    def __init__(self, path: Path, line: int, given: dict[str, str]):
+        self.path, self.line, self.given = path, line, given
+
+    def has(self, key: str) -> bool:
+        return key in self.given
+
+    def number(self, key: str, positive: bool = True) -> float:  # the drive checks its own signs
+        return _number(self.path, self.line, key, self.given[key])
+
+    def whole(self, key: str) -> int:
+        if key not in self.given:
+            raise self.fail(key, "missing value")
+        return _whole(self.path, self.line, key, self.given[key])
+
+    def fail(self, key: str, message: str) -> CaseError:
+        return CaseError(f"{self.path}:{self.line}: column {key}: {message}")
+
+
+def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
+    """Validate one row into a :class:`Case`; raise :class:`CaseError` naming the column."""
+    given = {k: v.strip() for k, v in row.items() if v is not None and v.strip() != ""}
+
+    def need(column: str) -> str:
+        if column not in given:
+            raise CaseError(f"{path}:{line}: column {column}: missing value")
+        return given[column]
+
+    drive = read_drive(_Row(path, line, given))
+    output = drive.output
+
+    profile_error = _number(path, line, "profile_error_mm", need("profile_error_mm"))
+    if profile_error < 0:
+        raise CaseError(f"{path}:{line}: column profile_error_mm: must not be negative, got {profile_error:g}")
+    if profile_error >= max_profile_error(drive):
+        raise CaseError(
+            f"{path}:{line}: column profile_error_mm: {profile_error:g} mm is not small against the "
+            f"eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)"
+        )
+    bore_error = 0.0
+    if "bore_error_mm" in given:
+        if output is None:
+            raise CaseError(
+                f"{path}:{line}: column bore_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
+            )
+        bore_error = _number(path, line, "bore_error_mm", given["bore_error_mm"])
+        if bore_error < 0:
+            raise CaseError(f"{path}:{line}: column bore_error_mm: must not be negative, got {bore_error:g}")
+    return Case(line, dict(row), drive, profile_error, bore_error)
+
+
+def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
+    """Read and validate a case table; returns the header and the cases in file order.
+
+    Raises
+    ------
+    CaseError
+        One line naming the file, the line number and the column at fault.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding=ENCODING) as f:
+            reader = csv.DictReader(f)
+            header = list(reader.fieldnames or [])
+            if not header:
+                raise CaseError(f"{path}:1: the file is empty; it needs a header line with {', '.join(KNOWN[:1])}, ...")
+            unknown = [c for c in header if c not in KNOWN]
+            if unknown:
+                raise CaseError(f"{path}:1: column {unknown[0]}: unknown column (known: {', '.join(KNOWN)})")
+            if len(set(header)) != len(header):
+                raise CaseError(f"{path}:1: a column is given twice")
+            cases = []
+            for row in reader:
+                if None in row:
+                    raise CaseError(f"{path}:{reader.line_num}: more cells than columns in the header")
+                if any(value is None for value in row.values()):
+                    missing = next(column for column, value in row.items() if value is None)
+                    raise CaseError(
+                        f"{path}:{reader.line_num}: column {missing}: fewer cells than columns in the header "
+                        "(leave a cell empty with a comma)"
+                    )
+                cases.append(parse_case(path, reader.line_num, row))
+    except (OSError, UnicodeDecodeError) as error:
+        raise CaseError(f"{path}: cannot be read: {error}") from None
+    if not cases:
+        raise CaseError(f"{path}:2: the file has a header but no cases")
+    return header, cases
+
+
+def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48) -> list[dict[str, float]]:
+    """Solve every case, grouped by drive so each group is one vectorised solve.
+
+    Returns one dict of :data:`RESULTS` per case, in input order (NaN where a row has
+    no output mechanism).
+    """
+    groups: dict[Drive, list[int]] = {}
+    for index, case in enumerate(cases):
+        groups.setdefault(case.drive, []).append(index)
+    results: list[dict[str, float]] = [{} for _ in cases]
+    for drive, members in groups.items():
+        solution = solve(
+            drive,
+            np.array([cases[i].profile_error for i in members]),
+            np.array([cases[i].bore_error for i in members]),
+            angles_per_pitch=angles_per_pitch,
+        )
+        for position, index in enumerate(members):
+            results[index] = {name: float(getattr(solution, name)[position]) for name in RESULTS}
+    return results
+
+
+def _format(value: float) -> str:
+    return "" if math.isnan(value) else f"{value:.10g}"
+
+
+def write_atomically(path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[dict[str, str]]) -> None:
+    """Write a CSV atomically (:func:`montecarlo.io.files.atomic_write`)."""
+
+    def write(temporary: Path) -> None:
+        with temporary.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=list(header), lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+
+    atomic_write(Path(path), write)
+
+
+def evaluate_file(source: str | os.PathLike[str], target: str | os.PathLike[str], angles_per_pitch: int = 48) -> int:
+    """``montecarlo evaluate``: read, solve and write; returns the number of cases."""
+    target = output_path(target, [source])
+    header, cases = read_cases(source)
+    results = evaluate(cases, angles_per_pitch)
+    rows = (
+        {**{c: case.values.get(c, "") for c in header}, **{k: _format(v) for k, v in result.items()}}
+        for case, result in zip(cases, results, strict=True)
+    )
+    write_atomically(target, [*header, *RESULTS], rows)
+    return len(cases)

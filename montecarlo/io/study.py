@@ -1,0 +1,315 @@
+"""Study files (TOML): what to sample, against which limits, at what cost.
+
+A study is data, never code: it is parsed with :mod:`tomllib` and every key is
+checked. Any problem raises :class:`StudyError` with one line naming the file, the key
+and what is wrong. Tables and keys::
+
+    [study]       name, title, seed, samples (per grade combination)
+    [drive]       z1, module_mm, addendum_factor, pin_factor (or pin_circle_radius_mm,
+                  eccentricity_mm, pin_radius_mm); output_pins, output_pin_diameter_mm,
+                  bolt_circle_diameter_mm, bore_diameter_mm; profile_modification_mm
+    [tolerances]  profile_grades, bore_grades, distribution, cp, cpk, tooth_to_tooth,
+                  bore_distribution, empirical_profile, empirical_bore
+    [limits]      fluctuation_percent, lost_motion_arcmin, target_yield, confidence
+    [cost]        profile (grade -> relative cost), bore (grade -> relative cost)
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import tomllib
+from pathlib import Path
+
+from ..errors import StudyError
+from ..mc.sampling import SAMPLING_METHODS, Distribution
+from ..mc.study import MAX_COST, MAX_SAMPLES, Limits, Study, default_cost, samples_problem
+from ..model.geometry import Drive
+from ..model.kinematics import max_profile_error
+from ..model.tolerances import ToleranceError, bore_zone, grade_name, profile_zone
+from .drive_keys import read_drive
+from .text import ENCODING, decimal
+
+_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+_KEYS = {
+    "study": {"name", "title", "seed", "samples"},
+    "drive": {
+        "z1", "module_mm", "addendum_factor", "pin_factor", "pin_circle_radius_mm", "eccentricity_mm",
+        "pin_radius_mm", "output_pins", "output_pin_diameter_mm", "bolt_circle_diameter_mm", "bore_diameter_mm",
+        "profile_modification_mm",
+    },
+    "tolerances": {
+        "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
+        "empirical_profile", "empirical_bore", "sampling",
+    },
+    "limits": {"fluctuation_percent", "lost_motion_arcmin", "target_yield", "confidence"},
+    "cost": {"profile", "bore"},
+}  # fmt: skip
+_REQUIRED = {"study": ("name", "seed", "samples"), "drive": ("z1",), "tolerances": ("profile_grades", "bore_grades")}
+
+
+class _Reader:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, message: str) -> StudyError:
+        return StudyError(f"{self.path}: {key}: {message}")
+
+    def number(self, table: dict, section: str, key: str, *, positive: bool = True, default=None) -> float | None:
+        if key not in table:
+            if default is None:
+                return None
+            return default
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(f"{section}.{key}", f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise self.fail(f"{section}.{key}", f"must be finite, got {value!r}")
+        if positive and value <= 0:
+            raise self.fail(f"{section}.{key}", f"must be positive, got {value!r}")
+        return float(value)
+
+    def integer(self, table: dict, section: str, key: str) -> int:
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(f"{section}.{key}", f"must be a whole number, got {value!r}")
+        return value
+
+    def grades(self, table: dict, section: str, key: str) -> tuple[int, ...]:
+        value = table[key]
+        if not isinstance(value, list) or not value:
+            raise self.fail(f"{section}.{key}", f"must be a non-empty list of IT grades, got {value!r}")
+        grades = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, (int, str)):
+                raise self.fail(f"{section}.{key}", f"{item!r} is not an IT grade")
+            try:
+                name = grade_name(item)
+            except ToleranceError as error:
+                raise self.fail(f"{section}.{key}", str(error)) from None
+            number = name[2:]
+            if number in ("01", "0"):
+                raise self.fail(f"{section}.{key}", f"{name} is not supported here; use IT1 to IT18")
+            grades.append(int(number))
+        if len(set(grades)) != len(grades):
+            raise self.fail(f"{section}.{key}", "lists a grade twice")
+        return tuple(sorted(grades))
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file.
+
+    Raises
+    ------
+    StudyError
+        One line: the file, the key, what is wrong.
+    """
+    path = Path(path)
+    reader = _Reader(path)
+    try:
+        text = path.read_text(encoding=ENCODING)
+    except (OSError, UnicodeDecodeError) as error:
+        raise StudyError(f"{path}: cannot be read: {error}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise StudyError(f"{path}: not valid TOML: {error}") from None
+
+    for section in data:
+        if section not in _KEYS:
+            raise reader.fail(section, f"unknown table (known: {', '.join(_KEYS)})")
+        if not isinstance(data[section], dict):
+            raise reader.fail(section, "must be a table")
+        for key in data[section]:
+            if key not in _KEYS[section]:
+                raise reader.fail(f"{section}.{key}", f"unknown key (known: {', '.join(sorted(_KEYS[section]))})")
+    for section, keys in _REQUIRED.items():
+        for key in keys:
+            if key not in data.get(section, {}):
+                raise reader.fail(f"{section}.{key}", "missing")
+
+    head = data["study"]
+    name = head["name"]
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise reader.fail("study.name", f"must be 1-64 letters, digits, '-' or '_', got {name!r}")
+    title = head.get("title", name)
+    if not isinstance(title, str):
+        raise reader.fail("study.title", f"must be text, got {title!r}")
+    seed = reader.integer(head, "study", "seed")
+    if seed < 0:
+        raise reader.fail("study.seed", f"must not be negative, got {seed}")
+    samples = reader.integer(head, "study", "samples")
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise reader.fail("study.samples", f"must be between 1 and {MAX_SAMPLES:,}, got {samples}")
+
+    drive_table = data["drive"]
+    drive = _drive(reader, drive_table)
+    modification = reader.number(drive_table, "drive", "profile_modification_mm", positive=False, default=0.0)
+    if modification < 0:
+        raise reader.fail("drive.profile_modification_mm", f"must not be negative, got {modification:g}")
+
+    tol = data["tolerances"]
+    profile_grades = reader.grades(tol, "tolerances", "profile_grades")
+    bore_grades = reader.grades(tol, "tolerances", "bore_grades")
+    for grade in profile_grades:
+        try:
+            zone = profile_zone(drive, grade)
+        except ToleranceError as error:
+            raise reader.fail("tolerances.profile_grades", str(error)) from None
+        if modification + zone >= max_profile_error(drive):
+            raise reader.fail(
+                "tolerances.profile_grades",
+                f"IT{grade} allows {zone * 1000:g} µm of profile error, not small against the eccentricity "
+                f"{drive.eccentricity:g} mm (the model needs less than half of it)",
+            )
+    if drive.output is not None:
+        for grade in bore_grades:
+            try:
+                zone = bore_zone(drive, grade)
+            except ToleranceError as error:
+                raise reader.fail("tolerances.bore_grades", str(error)) from None
+            if zone >= drive.eccentricity / 2:
+                raise reader.fail(
+                    "tolerances.bore_grades",
+                    f"IT{grade} allows {zone * 1000:g} µm of bore clearance, not small against the eccentricity "
+                    f"{drive.eccentricity:g} mm (the model needs less than half of it)",
+                )
+    profile_distribution = _distribution(reader, tol, "distribution", "empirical_profile", path)
+    bore_distribution = _distribution(reader, tol, "bore_distribution", "empirical_bore", path, tol.get("distribution"))
+    share = reader.number(tol, "tolerances", "tooth_to_tooth", positive=False, default=1.0)
+    if not 0.0 <= share <= 1.0:
+        raise reader.fail("tolerances.tooth_to_tooth", f"must lie in [0, 1], got {share:g}")
+
+    sampling = tol.get("sampling", "random")
+    if sampling not in SAMPLING_METHODS:
+        raise reader.fail("tolerances.sampling", f"must be one of {', '.join(SAMPLING_METHODS)}, got {sampling!r}")
+    problem = samples_problem(sampling, samples)
+    if problem:
+        raise reader.fail("study.samples", problem)
+
+    lim = data.get("limits", {})
+    fluctuation = reader.number(lim, "limits", "fluctuation_percent", default=1.0)
+    lost_motion = reader.number(lim, "limits", "lost_motion_arcmin")
+    if lost_motion is not None and drive.output is None:
+        raise reader.fail("limits.lost_motion_arcmin", "needs the output mechanism in [drive] (output_pins, ...)")
+    if lost_motion is None and drive.output is not None:
+        lost_motion = 3.0
+    target = reader.number(lim, "limits", "target_yield", default=0.95)
+    confidence = reader.number(lim, "limits", "confidence", default=0.95)
+    for key, value in (("target_yield", target), ("confidence", confidence)):
+        if not 0.0 < value < 1.0:
+            raise reader.fail(f"limits.{key}", f"must lie strictly between 0 and 1, got {value:g}")
+
+    cost = data.get("cost", {})
+    profile_cost = _costs(reader, cost, "profile", profile_grades)
+    bore_cost = _costs(reader, cost, "bore", bore_grades)
+    return Study(
+        path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
+        profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
+        profile_distribution=profile_distribution, bore_distribution=bore_distribution, tooth_to_tooth=share,
+        limits=Limits(fluctuation, lost_motion, target, confidence), profile_cost=profile_cost, bore_cost=bore_cost,
+        sampling=sampling,
+    )  # fmt: skip
+
+
+def _drive(reader: _Reader, table: dict) -> Drive:
+    return read_drive(_DriveTable(reader, table))
+
+
+class _DriveTable:
+    """The ``[drive]`` table as a :class:`~montecarlo.io.drive_keys.DriveSource`."""
+
+    def __init__(self, reader: _Reader, table: dict):
+        self.reader, self.table = reader, table
+
+    def has(self, key: str) -> bool:
+        return key in self.table
+
+    def number(self, key: str, positive: bool = True) -> float:
+        return self.reader.number(self.table, "drive", key, positive=positive)
+
+    def whole(self, key: str) -> int:
+        return self.reader.integer(self.table, "drive", key)
+
+    def fail(self, key: str, message: str) -> StudyError:
+        return self.reader.fail(f"drive.{key}", message)
+
+
+def _distribution(
+    reader: _Reader, table: dict, key: str, empirical_key: str, path: Path, fallback=None
+) -> Distribution:
+    kind = table.get(key, fallback if fallback is not None else "uniform")
+    if not isinstance(kind, str):
+        raise reader.fail(f"tolerances.{key}", f"must be text, got {kind!r}")
+    cp = reader.number(table, "tolerances", "cp", default=1.0)
+    cpk = reader.number(table, "tolerances", "cpk")
+    fractions: tuple[float, ...] = ()
+    if kind == "empirical":
+        source = table.get(empirical_key)
+        if not isinstance(source, str):
+            raise reader.fail(f"tolerances.{empirical_key}", "must name a CSV of measured fractions")
+        try:
+            fractions = read_fractions(path.parent / source)
+        except (OSError, ValueError) as error:
+            raise reader.fail(f"tolerances.{empirical_key}", str(error)) from None
+    try:
+        return Distribution(kind, cp, cpk, fractions)
+    except ValueError as error:
+        raise reader.fail(f"tolerances.{key}", str(error)) from None
+
+
+def _costs(reader: _Reader, table: dict, key: str, grades: tuple[int, ...]) -> dict[int, float]:
+    """The relative cost of every swept grade: the study's table, which must then cover
+    every grade it sweeps, or the default rule for all (:func:`default_cost`)."""
+    given = table.get(key, {})
+    if not isinstance(given, dict):
+        raise reader.fail(f"cost.{key}", "must be a table of grade = cost, e.g. IT7 = 2.0")
+    if not given:
+        return {grade: default_cost(grade) for grade in grades}
+    costs: dict[int, float] = {}
+    for name, value in given.items():
+        try:
+            grade = int(grade_name(name)[2:])
+        except (ToleranceError, ValueError):
+            raise reader.fail(f"cost.{key}.{name}", "is not an IT grade") from None
+        if grade in costs:
+            raise reader.fail(f"cost.{key}.{name}", f"names IT{grade} a second time")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise reader.fail(f"cost.{key}.{name}", f"must be a positive number, got {value!r}")
+        if not 0 < value <= MAX_COST:
+            raise reader.fail(
+                f"cost.{key}.{name}", f"must be a relative cost above 0 and at most {MAX_COST:g}, got {value!r}"
+            )
+        costs[grade] = float(value)
+    missing = [f"IT{g}" for g in grades if g not in costs]
+    if missing:
+        raise reader.fail(
+            f"cost.{key}",
+            f"gives no cost for {', '.join(missing)} (swept in tolerances.{key}_grades): give every swept grade "
+            "a cost, or leave the table out for the default rule",
+        )
+    return {grade: costs[grade] for grade in grades}
+
+
+def read_fractions(path: str | Path) -> tuple[float, ...]:
+    """Measured deviations for an ``empirical`` distribution: a CSV with a ``fraction`` column.
+
+    Each value is a measured deviation divided by the tolerance zone it was made to
+    (``0`` at the lower limit, ``1`` at the upper).
+    """
+    with Path(path).open(newline="", encoding=ENCODING) as f:
+        reader = csv.DictReader(f)
+        rows = [(reader.line_num, row) for row in reader]  # line numbers of the file, blank lines counted
+    if not rows or "fraction" not in rows[0][1]:
+        raise ValueError(f"{path}: needs a header with a 'fraction' column")
+    values = []
+    for line, row in rows:
+        value = decimal(row["fraction"] or "")
+        if value is None:
+            raise ValueError(f"{path}:{line}: column fraction: {row['fraction']!r} is not a number")
+        values.append(value)
+        if not 0.0 <= values[-1] <= 1.0:
+            raise ValueError(f"{path}:{line}: column fraction: {values[-1]:g} is outside [0, 1]")
+    return tuple(values)

@@ -1,0 +1,128 @@
+"""The Monte Carlo engine: chunks of samples through the fast solver, summarised.
+
+A chunk is a whole number of random-number blocks (:data:`montecarlo.mc.sampling.BLOCK`) of
+one grade combination. Its samples are solved by the tabulated fast path
+(:class:`montecarlo.fast.solver.FastSolver`). Everything a chunk returns depends
+only on the study, the seed and the chunk's blocks, so results do not depend on chunk
+size, order or workers. The fast path is audited against the exact solver once every
+chunk is done (:mod:`montecarlo.mc.audit`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..fast.solver import FastSolver
+from ..model.kinematics import solve_or_nan
+from .sampling import BLOCK, block_generator, draw_block
+from .study import Study
+from .yields import passes
+
+METRICS = ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin", "phi0_rad", "dphi_rad")
+SOLVE_BATCH = 5000  # samples through the fast solver at once (its output is 56 bytes a sample)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Blocks ``first .. first + blocks − 1`` of one grade combination."""
+
+    profile_grade: int
+    bore_grade: int
+    first: int
+    blocks: int
+    samples: int  # samples in this chunk (the last chunk of a combination may be short)
+
+    @property
+    def key(self) -> str:
+        return f"IT{self.profile_grade}-IT{self.bore_grade}-{self.first:06d}"
+
+
+def plan(study: Study, chunk_samples: int = 5 * BLOCK) -> list[Chunk]:
+    """All chunks of a study, combination by combination, ``chunk_samples`` rounded to blocks."""
+    blocks_per_chunk = max(1, round(chunk_samples / BLOCK))
+    total_blocks = math.ceil(study.samples / BLOCK)
+    chunks = []
+    for pg in study.profile_grades:
+        for bg in study.bore_grades:
+            for first in range(0, total_blocks, blocks_per_chunk):
+                blocks = min(blocks_per_chunk, total_blocks - first)
+                samples = min(study.samples, (first + blocks) * BLOCK) - first * BLOCK
+                chunks.append(Chunk(pg, bg, first, blocks, samples))
+    return chunks
+
+
+def fast_solver(study: Study) -> FastSolver:
+    """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
+    bore = max(study.zones(pg, bg)[1] for pg in study.profile_grades for bg in study.bore_grades)
+    return FastSolver(study.drive, study.profile_limit, bore_limit=bore)
+
+
+def run_chunk(study: Study, solver: FastSolver | None, chunk: Chunk) -> tuple[pd.DataFrame, dict]:
+    """Sample and solve one chunk: by the fast solver, or by the exact solver (``None``).
+
+    Returns
+    -------
+    samples : pandas.DataFrame
+        One row per sample: ``sample`` (id within its combination), the grades, the
+        sampled ``profile_error_mm`` (z1 values, lobe order) and ``bore_error_mm`` (one
+        per bore, bore order), the metrics, ``exact`` (solved by the exact solver) and
+        ``passed``.
+    info : dict
+        ``fallback``: samples the fast solver handed to the exact solver.
+
+    The run-time audit of the fast path against the exact solver is a stage of its own,
+    after every chunk (:mod:`montecarlo.mc.audit`): what it audits depends on all samples.
+    """
+    drive = study.drive
+    profile_zone, bore_zone = study.zones(chunk.profile_grade, chunk.bore_grade)
+    bores = drive.output.output_pins if drive.output is not None else 0
+    profiles, bore_errors, ids = [], [], []
+    for block in range(chunk.first, chunk.first + chunk.blocks):
+        generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block)
+        errors = draw_block(
+            generator, BLOCK, drive.z1, bores, profile_zone, bore_zone, study.profile_distribution,
+            study.bore_distribution, study.tooth_to_tooth, study.profile_modification, study.sampling,
+        )  # fmt: skip
+        profiles.append(errors.profile)
+        bore_errors.append(errors.bore)
+        ids.append(block * BLOCK + np.arange(BLOCK))
+    profile = np.concatenate(profiles)[: chunk.samples]
+    bore_error = np.concatenate(bore_errors)[: chunk.samples]
+    sample = np.concatenate(ids)[: chunk.samples]
+
+    if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
+        # A sample the exact solver cannot solve has NaN figures: it fails every limit.
+        result = solve_or_nan(drive, profile, bore_error if bores else None, METRICS)
+        result["exact"] = np.ones(chunk.samples, bool)
+    else:
+        result = _solve_in_batches(solver, profile, bore_error if bores else None)
+    frame = pd.DataFrame(
+        {
+            "sample": sample,
+            "profile_grade": chunk.profile_grade,
+            "bore_grade": chunk.bore_grade,
+            "profile_error_mm": list(profile),
+            "bore_error_mm": list(bore_error),
+            **{name: result[name] for name in METRICS},
+            "exact": result["exact"],
+        }
+    )
+    frame["passed"] = passes(study, frame)
+    return frame, {"fallback": int(np.count_nonzero(result["exact"]))}
+
+
+def _solve_in_batches(solver: FastSolver, profile: np.ndarray, bore_error: np.ndarray | None) -> dict:
+    """The fast solver over ``SOLVE_BATCH`` samples at a time, so that a chunk's memory stays
+    bounded whatever its size. Samples are solved independently: batching changes nothing."""
+    parts = [
+        solver.solve(profile[i : i + SOLVE_BATCH], None if bore_error is None else bore_error[i : i + SOLVE_BATCH])
+        for i in range(0, len(profile), SOLVE_BATCH)
+    ]
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+
+
+ERRORS = ("profile_error_mm", "bore_error_mm")

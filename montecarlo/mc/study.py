@@ -1,0 +1,105 @@
+"""A validated study: the drive, the grades swept, the error distributions, the limits and the
+costs (read from a file by :mod:`montecarlo.io.study`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import StudyError
+from ..model.geometry import Drive
+from ..model.tolerances import bore_zone, grade_name, profile_zone
+from .sampling import BLOCK, Distribution
+
+MAX_SAMPLES = 10_000_000
+
+
+MAX_COST = 1e9  # a relative cost; sums and quotes of such numbers stay finite
+
+
+def default_cost(grade: int | str) -> float:
+    """Relative cost of an IT grade: ``2^((9 − G)/2)``, IT9 = 1.
+
+    A rule of thumb for machining: each grade finer costs about √2 times more (IT7 twice
+    IT9, IT5 four times). Override it per study in ``[cost]`` with quoted prices.
+    """
+    number = grade_name(grade)[2:]
+    value = {"01": -1.0, "0": 0.0}.get(number)
+    return 2.0 ** ((9.0 - (float(number) if value is None else value)) / 2.0)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Acceptance limits and the yield target."""
+
+    fluctuation_percent: float
+    lost_motion_arcmin: float | None
+    target_yield: float
+    confidence: float
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study."""
+
+    path: Path
+    text: str
+    name: str
+    title: str
+    seed: int
+    samples: int
+    drive: Drive
+    profile_modification: float
+    profile_grades: tuple[int, ...]
+    bore_grades: tuple[int, ...]
+    profile_distribution: Distribution
+    bore_distribution: Distribution
+    tooth_to_tooth: float
+    limits: Limits
+    profile_cost: dict[int, float]
+    bore_cost: dict[int, float]
+    sampling: str = "random"  # "random" (pseudo-random) or "sobol" (randomised quasi-Monte Carlo)
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the study file's text, the study's identity in provenance."""
+        return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
+
+    def zones(self, profile_grade: int, bore_grade: int) -> tuple[float, float]:
+        """``(δ_max, Δd_max)`` of a grade combination [mm]."""
+        bore = bore_zone(self.drive, bore_grade) if self.drive.output is not None else 0.0
+        return profile_zone(self.drive, profile_grade), bore
+
+    @property
+    def profile_limit(self) -> float:
+        """Largest profile error any sample can have [mm] (for the fast solver's tables)."""
+        return self.profile_modification + max(profile_zone(self.drive, g) for g in self.profile_grades)
+
+    def cost(self, profile_grade: int, bore_grade: int) -> float:
+        return self.profile_cost[profile_grade] + self.bore_cost[bore_grade]
+
+    def replace(self, **changes) -> Study:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+    def with_samples(self, samples: int, option: str = "--samples") -> Study:
+        """This study with ``samples`` per combination, checked as the file's value is."""
+        problem = samples_problem(self.sampling, samples)
+        if problem:
+            raise StudyError(f"{option}: {problem} ({self.path} samples with {self.sampling!r})")
+        return self.replace(samples=samples)
+
+
+def samples_problem(sampling: str, samples: int) -> str | None:
+    """Why ``samples`` per combination cannot be run with ``sampling``, or None."""
+    if not 1 <= samples <= MAX_SAMPLES:
+        return f"must be between 1 and {MAX_SAMPLES:,}, got {samples}"
+    if sampling == "sobol" and samples < 2 * BLOCK:
+        return (
+            f"sampling = 'sobol' needs at least {2 * BLOCK:,} samples (two scrambled blocks of {BLOCK}, "
+            f"whose spread is the error estimate), got {samples:,}"
+        )
+    return None

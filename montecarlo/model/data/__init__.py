@@ -1,0 +1,1 @@
+"""ISO 286 tables as published data (see montecarlo.model.tolerances)."""

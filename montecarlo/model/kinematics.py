@@ -1,0 +1,767 @@
+"""Exact kinematics of a cycloidal drive with profile and bore errors (docs/model.md §2–5).
+
+Array convention, used throughout: cases (samples) first, then input angles, then
+ring pins, ``(S, A, K)``. Per-tooth profile errors are ``(S, z1)`` in lobe order,
+per-bore clearances ``(S, N_cs)`` in bore order (docs/model.md §1.3 layout).
+
+How a contact is solved
+-----------------------
+With the eccentric at ``φ1`` the disc can only turn about its own centre ``O2``, so in
+the disc frame ring pin ``k`` moves on a circle of radius ``ρ_k = |P_k − O2|``. The pin
+touches the disc where that circle meets the actual pin-centre curve
+``Γ(θ) = C(θ) − δ(θ) n(θ)`` (eq. 1 of the seed, docs/model.md §3.1–3.2): a one-dimensional root
+``|Γ(θ)| = ρ_k`` on one flank, solved by safeguarded Newton inside the flank's bracket.
+Each pin sits in the valley around its nearest root; the falling flank of the lobe
+before it blocks the lag direction, the rising flank of the lobe after it the lead
+direction. The disc rotation follows from the polar angles, its derivative along
+``φ1`` in closed form by implicit differentiation, so the ratio ``i = dφ1/dφ2`` is
+exact at every angle, including both one-sided values where the carrying pin changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..numerics.roots import GOLDEN, golden_steps, safeguarded_steps
+from ..numerics.threads import in_slices
+from . import contact
+from .geometry import Drive
+
+ARCSEC_PER_RAD = 648000.0 / np.pi
+ARCMIN_PER_RAD = 10800.0 / np.pi
+
+_ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
+_MAX_ITER = 200
+_SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
+
+
+class SolverError(RuntimeError):
+    """A contact, switch or backlash solve that did not converge."""
+
+
+# --------------------------------------------------------------------------- curves
+
+
+def pin_centre_curve(drive: Drive, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nominal pin-centre curve ``C(θ) = R e^{iθ} − e e^{iNθ}`` and its derivatives.
+
+    Parameters
+    ----------
+    drive : Drive
+    theta : ndarray
+        Curve parameter [rad].
+
+    Returns
+    -------
+    c, dc, ddc : ndarray of complex
+        ``C``, ``dC/dθ``, ``d²C/dθ²`` [mm] as complex numbers ``x + iy`` (docs/model.md §2.1).
+    """
+    r, e, n = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins
+    a = r * np.exp(1j * theta)
+    b = e * np.exp(1j * n * theta)
+    return a - b, 1j * (a - n * b), -(a - n * n * b)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.real(np.conj(a) * b)
+
+
+def actual_curve(drive: Drive, theta: np.ndarray, profile_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` for a piecewise-constant ``δ``.
+
+    ``n`` is the outward unit normal of ``C``; ``δ ≥ 0`` removes material (docs/model.md §2.2).
+    """
+    c, dc, ddc = pin_centre_curve(drive, theta)
+    speed = np.abs(dc)
+    normal = -1j * dc / speed
+    dnormal = -1j * (ddc / speed - dc * _dot(dc, ddc) / speed**3)
+    return c - profile_error * normal, dc - profile_error * dnormal
+
+
+# --------------------------------------------------------------------------- root finding
+
+
+def _rtsafe(
+    fdf: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    x0: np.ndarray,
+    xtol: float,
+    flo: np.ndarray | None = None,
+    fhi: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised Newton safeguarded by bisection, for ``f(lo)·f(hi) <= 0``.
+
+    ``fdf(x, index)`` returns ``f`` and ``df/dx`` at ``x`` for the flat elements
+    ``index``; only elements still moving are evaluated. Returns the root, flat, and
+    a mask of the elements that converged.
+    """
+    lo, hi = lo.ravel(), hi.ravel()
+    everything = np.arange(lo.size)
+    flo = fdf(lo, everything)[0] if flo is None else flo.ravel()
+    fhi = fdf(hi, everything)[0] if fhi is None else fhi.ravel()
+    lower_is_negative = flo <= 0
+    xl = np.where(lower_is_negative, lo, hi)  # f(xl) <= 0
+    xh = np.where(lower_is_negative, hi, lo)  # f(xh) >= 0
+    x = np.clip(x0.ravel(), np.minimum(lo, hi), np.maximum(lo, hi))
+    x = np.where(flo == 0, lo, np.where(fhi == 0, hi, x))
+    converged = (flo == 0) | (fhi == 0)
+    previous = np.abs(hi - lo)  # last step taken, for the bisection guard
+    todo = np.flatnonzero(~converged)
+    for _ in range(_MAX_ITER):
+        if todo.size == 0:
+            break
+        xt = x[todo]
+        f, df = fdf(xt, todo)
+        new, low, high, step = xt.copy(), xl[todo], xh[todo], previous[todo]
+        f, df = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(df, dtype=float)
+        safeguarded_steps(new, f, df, low, high, step)  # a NaN slope means bisection
+        xl[todo], xh[todo], previous[todo] = low, high, step
+        done = (step <= xtol) | (np.abs(high - low) <= xtol) | (f == 0)
+        x[todo] = new
+        converged[todo[done]] = True
+        todo = todo[~done]
+    return x, converged
+
+
+# --------------------------------------------------------------------------- contacts
+
+
+@dataclass(frozen=True)
+class _Contact:
+    """Disc rotation from nominal at first contact, ``λ`` [rad], and ``dλ/dφ1`` [-]."""
+
+    rotation: np.ndarray
+    rate: np.ndarray
+
+
+def nearest_valley(drive: Drive, input_angle: np.ndarray, pin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest lobe root of each pin's nominal contact: its index and ``θ_k − root`` [rad]."""
+    theta_nominal = 2 * np.pi * pin / drive.ring_pins + input_angle / drive.z1
+    valley = np.rint(theta_nominal * drive.z1 / (2 * np.pi))
+    return valley.astype(np.int64), theta_nominal - 2 * np.pi * valley / drive.z1
+
+
+def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, direction: int) -> np.ndarray:
+    """Lobe whose flank ring pin ``pin`` touches when the disc turns in ``direction``.
+
+    The pin sits in the valley around its nearest root; the falling flank of the lobe
+    before that root blocks the lag direction (+1), the rising flank of the lobe after
+    it the lead direction (−1) (docs/model.md §2.1 lobe numbering).
+    """
+    valley, _ = nearest_valley(drive, input_angle, pin)
+    return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
+
+
+def pin_contact(
+    drive: Drive,
+    input_angle: np.ndarray,
+    pin: np.ndarray,
+    profile_error: np.ndarray,
+    case: np.ndarray,
+    direction: int,
+) -> _Contact:
+    """First contact of ring pin ``pin`` when the disc turns from its nominal angle.
+
+    Parameters
+    ----------
+    drive : Drive
+    input_angle : ndarray
+        Eccentric angle ``φ1`` [rad]; broadcast with ``pin`` and ``case``.
+    pin : ndarray of int
+        Ring-pin index ``k`` (pin at ``2πk/N``).
+    profile_error : ndarray, shape (S, z1)
+        Inward normal offset of each lobe ``δ_j`` [mm].
+    case : ndarray of int
+        Row of ``profile_error`` for each element.
+    direction : {+1, -1}
+        +1 turns the disc in the lag direction (``φ2 > −φ1/z1``), −1 in the lead.
+
+    Returns
+    -------
+    _Contact
+        ``rotation`` ``λ = φ2 + φ1/z1`` at contact [rad] (``±inf`` where the pin cannot
+        touch, e.g. at a lobe tip), ``rate`` ``dλ/dφ1`` along that contact [-].
+
+    Raises
+    ------
+    SolverError
+        If a contact that exists does not converge.
+    """
+    input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
+    lobe = contact_lobe(drive, input_angle, pin, direction)
+    return flank_contact(drive, input_angle, pin, profile_error[case, lobe], direction)
+
+
+def flank_contact(
+    drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
+) -> _Contact:
+    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm].
+
+    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank`).
+    """
+    input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
+    shape = delta.shape
+    rotation, rate = np.empty(delta.size), np.empty(delta.size)
+    contact.flanks(
+        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
+        np.require(input_angle, float, ["C", "W"]).ravel(), np.require(pin, np.int64, ["C", "W"]).ravel(),
+        np.require(delta, float, ["C", "W"]).ravel(), rotation, rate,
+    )  # fmt: skip
+    return _Contact(rotation.reshape(shape), rate.reshape(shape))
+
+
+@dataclass(frozen=True)
+class _Envelope:
+    rotation: np.ndarray  # (S, A) first contact over all pins [rad]
+    rate: np.ndarray  # (S, A) its dλ/dφ1
+    pin: np.ndarray  # (S, A) the carrying pin
+
+
+def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndarray, direction: int) -> _Envelope:
+    """First contact over all ring pins at each input angle.
+
+    Parameters
+    ----------
+    input_angle : ndarray, shape (A,) or (S, A)
+        ``φ1`` [rad].
+    profile_error : ndarray, shape (S, z1)
+        ``δ_j`` [mm].
+    direction : {+1, -1}
+        Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
+    """
+    s = profile_error.shape[0]
+    angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
+    angles = np.require(angles, None, ["C", "W"])
+    rotation = np.empty(angles.shape)
+    rate = np.empty(angles.shape)
+    carrier = np.empty(angles.shape, dtype=np.int64)
+    arguments = (
+        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction), angles,
+        np.require(profile_error, float, ["C", "W"]), rotation, rate, carrier,
+    )  # fmt: skip
+    # A thread start costs more than a few thousand contacts: slices of at least so many cases.
+    in_slices(lambda first, last: contact.envelope(*arguments, first, last), s, _SLICE_CONTACTS // angles.size + 1)
+    if not np.all(np.isfinite(rotation)):
+        raise SolverError("no ring pin touches the disc at some input angle: the profile error is too large")
+    return _Envelope(rotation, rate, carrier)
+
+
+# --------------------------------------------------------------------------- switches
+
+
+@dataclass(frozen=True)
+class _Switches:
+    case: np.ndarray  # (E,)
+    input_angle: np.ndarray  # (E,) [rad]
+    rotation: np.ndarray  # (E,) λ at the switch [rad]
+    rates: np.ndarray  # (E, 2) dλ/dφ1 of the outgoing and the incoming pin
+
+
+def switch_gap(p_rotation: np.ndarray, q_rotation: np.ndarray, direction: int) -> np.ndarray:
+    """Which of two pins carries: negative while ``p`` does, positive once ``q`` does.
+
+    ``direction·(λ_p − λ_q)`` where both contacts exist. A contact that does not exist
+    (NaN, past a lobe tip) cannot carry, so the other pin does: −1 or +1 there; NaN
+    where neither exists.
+    """
+    with np.errstate(invalid="ignore"):
+        gap = direction * (p_rotation - q_rotation)
+    has_p, has_q = np.isfinite(p_rotation), np.isfinite(q_rotation)
+    return np.where(has_p & ~has_q, -1.0, np.where(has_q & ~has_p, 1.0, gap))
+
+
+def _locate_switches(
+    drive: Drive, grid: np.ndarray, envelope: _Envelope, profile_error: np.ndarray, direction: int
+) -> _Switches:
+    """Input angles where the carrying pin changes, solved to ``_ANGLE_TOL``.
+
+    Each grid interval whose end points have different carriers holds a crossing of
+    their ``λ`` curves; it is solved by safeguarded Newton and then checked against
+    every other pin. An interval where a third pin carries in between is subdivided.
+    """
+    grid = np.broadcast_to(grid, envelope.pin.shape)
+    case, a = np.nonzero(envelope.pin[:, :-1] != envelope.pin[:, 1:])
+    lo, hi = grid[case, a], grid[case, a + 1]
+    out_pin, in_pin = envelope.pin[case, a], envelope.pin[case, a + 1]
+    found: list[tuple[np.ndarray, ...]] = []
+    for _ in range(12):
+        if case.size == 0:
+            break
+
+        def fdf(phi: np.ndarray, i: np.ndarray, p=out_pin, q=in_pin, c=case) -> tuple[np.ndarray, np.ndarray]:
+            cp = pin_contact(drive, phi, p[i], profile_error, c[i], direction)
+            cq = pin_contact(drive, phi, q[i], profile_error, c[i], direction)
+            with np.errstate(invalid="ignore"):  # a missing contact's NaN slope means bisection
+                return switch_gap(cp.rotation, cq.rotation, direction), direction * (cp.rate - cq.rate)
+
+        phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
+        if not converged.all():
+            raise SolverError("a carrying-pin switch did not converge")
+        # Either side of the switch the outgoing and the incoming pin must carry. The
+        # switch is a crossing of their λ curves, or a jump where the incoming pin's
+        # contact appears at a lobe tip (a lobe with almost no error): then φ2 jumps,
+        # and the two one-sided ratios are still those of the two pins.
+        side = 8 * _ANGLE_TOL * np.maximum(1.0, np.abs(phi))
+        left, right = np.maximum(phi - side, lo), np.minimum(phi + side, hi)
+        cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
+        cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
+        # Within ~1e-13 rad of a lobe tip a contact's existence is round-off: where the
+        # one-sided contact is missing that close, look a little further from the switch.
+        for factor in (1e2, 1e4, 1e6):
+            missing_p, missing_q = ~np.isfinite(cp.rotation), ~np.isfinite(cq.rotation)
+            if not (missing_p.any() or missing_q.any()):
+                break
+            left = np.where(missing_p, np.maximum(phi - factor * side, lo), left)
+            right = np.where(missing_q, np.minimum(phi + factor * side, hi), right)
+            cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
+            cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
+        pins = np.arange(drive.ring_pins)[None, :]
+        ok = np.ones(case.shape, bool)
+        for where, carrier in ((left, cp), (right, cq)):
+            everyone = pin_contact(drive, where[:, None], pins, profile_error, case[:, None], direction).rotation
+            extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
+            ok &= np.isfinite(carrier.rotation)
+            # λ of a contact that has just appeared at a lobe tip is round-off to ~1e-12 rad
+            # (the flank's radius is stationary there): a third pin must be lower by more.
+            ok &= direction * (carrier.rotation - extreme) <= 1e-11 + 1e-9 * np.abs(carrier.rotation)
+        peak = np.maximum(cp.rotation, cq.rotation) if direction > 0 else np.minimum(cp.rotation, cq.rotation)
+        found.append((case[ok], phi[ok], peak[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
+        if ok.all():
+            break
+        # A third pin carries inside the interval: split it and look again.
+        bad = ~ok
+        sub = np.linspace(lo[bad], hi[bad], 17, axis=-1)  # (B, 17)
+        bad_case = case[bad]
+        sub_env = tooth_envelope(drive, sub, profile_error[bad_case], direction)
+        b, j = np.nonzero(sub_env.pin[:, :-1] != sub_env.pin[:, 1:])
+        case = bad_case[b]
+        lo, hi = sub[b, j], sub[b, j + 1]
+        out_pin, in_pin = sub_env.pin[b, j], sub_env.pin[b, j + 1]
+    else:
+        raise SolverError("carrying-pin switches could not be separated")
+    if not found:
+        return _Switches(np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty((0, 2)))
+    return _Switches(*(np.concatenate(parts) for parts in zip(*found, strict=True)))
+
+
+def _golden_max(func: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, xtol: float) -> np.ndarray:
+    """Largest value of ``func`` on ``[lo, hi]`` per case, by golden-section search.
+
+    ``func`` maps angles ``(S, P)`` to values ``(S, P)``; the function must be unimodal
+    in the bracket (a smooth peak or a kink of an envelope). Stops when the bracket is
+    narrower than ``xtol`` [rad].
+    """
+    a, b = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    c, d = b - GOLDEN * (b - a), a + GOLDEN * (b - a)  # golden_points, on arrays
+    values = func(np.stack([lo, hi, c, d], axis=-1))
+    best = values.max(axis=1)
+    fc, fd = values[:, 2].copy(), values[:, 3].copy()
+    left = np.empty(a.shape, bool)
+    while np.any(b - a > xtol):
+        golden_steps(a, b, c, d, fc, fd, left)
+        new = np.where(left, c, d)
+        fnew = func(new[:, None])[:, 0]
+        fc, fd = np.where(left, fnew, fc), np.where(left, fd, fnew)
+        best = np.maximum(best, fnew)
+    return best
+
+
+# --------------------------------------------------------------------------- output mechanism
+
+
+def _bore_geometry(drive: Drive) -> tuple[np.ndarray, float]:
+    out = drive.output
+    assert out is not None
+    angles = out.bore_angles
+    return out.bolt_circle_diameter / 2 * np.exp(1j * angles), out.bolt_circle_diameter / 2
+
+
+def _output_range(
+    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
+) -> np.ndarray:
+    """Extreme output-flange rotation ``ψ`` that every bore allows [rad].
+
+    Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (docs/model.md §5.2), an
+    interval of ``ψ`` in closed form. ``side`` +1 gives the largest ``ψ`` of the
+    intersection, −1 the smallest. Shapes: angles ``(S, A)``, clearance ``(S, N_cs)``.
+    """
+    bores, radius = _bore_geometry(drive)
+    centre = drive.eccentricity * np.exp(1j * input_angle)[..., None]
+    a = centre + np.exp(1j * disc_angle)[..., None] * bores  # bore centres, (S, A, N_cs)
+    reach = drive.eccentricity + clearance[:, None, :]
+    cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
+    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
+    middle = np.angle(a * np.conj(bores))
+    if side > 0:
+        return (middle + half).min(-1)
+    return (middle - half).max(-1)
+
+
+# --------------------------------------------------------------------------- the solve
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Kinematic figures of each case (docs/model.md §3–5).
+
+    Attributes
+    ----------
+    fluctuation_percent : ndarray (S,)
+        ``100 · max |i/i0 − 1|`` over the cycle [%]; ``inf`` where the disc stops or
+        turns back at some angle (after a jump of its angle at a lobe tip).
+    te_pp_arcsec : ndarray (S,)
+        Peak-to-peak transmission error ``φ2 + φ1/z1`` at the output [arcsec].
+    phi0_rad, dphi_rad : ndarray (S,)
+        The seed's backlash convention (Table 13): input rotation of phase A (disc
+        still) and of phase B (to the first bore contact) [rad]; NaN without bores.
+    lost_motion_arcmin : ndarray (S,)
+        Total free play of the output, input held, both directions, the maximum over one
+        input turn [arcmin]; NaN without bores.
+    input_angle : ndarray (A,) or (S, A')
+        Grid of the transmission curve, ``φ1`` [rad], over the cycle: one pitch for a
+        uniform error, else one grid per case over the turn (with its tip events).
+    ratio : ndarray (S, A)
+        ``i/i0`` of the carrying pin on that grid [-].
+    transmission_error : ndarray (S, A)
+        ``φ2 + φ1/z1`` on that grid [rad].
+    carrying_pin : ndarray (S, A)
+        Index of the carrying ring pin.
+    """
+
+    fluctuation_percent: np.ndarray
+    te_pp_arcsec: np.ndarray
+    phi0_rad: np.ndarray
+    dphi_rad: np.ndarray
+    lost_motion_arcmin: np.ndarray
+    input_angle: np.ndarray
+    ratio: np.ndarray
+    transmission_error: np.ndarray
+    carrying_pin: np.ndarray
+
+
+def _as_cases(value: object, per_case: int, name: str, cases: int | None = None) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full((cases or 1, per_case), float(array))
+    elif array.ndim == 1:
+        array = np.repeat(array[:, None], per_case, axis=1)
+    if array.ndim != 2 or array.shape[1] != per_case:
+        raise ValueError(f"{name} must have shape (S,) or (S, {per_case}), got {np.shape(value)}")
+    if not np.all(np.isfinite(array)) or np.any(array < 0):
+        raise ValueError(f"{name} must be finite and non-negative [mm]")
+    return array
+
+
+def max_profile_error(drive: Drive) -> float:
+    """Largest profile error the solver accepts, half the eccentricity [mm].
+
+    The contact search assumes every pin stays in the valley it sits in nominally; errors
+    of the order of the lobe height break that (and no drive is made that badly).
+    """
+    return drive.eccentricity / 2
+
+
+def ratio_deviation(rate: np.ndarray, z1: int) -> np.ndarray:
+    """``i/i0 − 1`` from ``dλ/dφ1``: ``i/i0 = 1/(1 − z1 dλ/dφ1)`` with ``i0 = −z1`` [-]."""
+    with np.errstate(divide="ignore"):
+        return 1.0 / (1.0 - z1 * rate) - 1.0
+
+
+def fluctuation_of(rate: np.ndarray, z1: int) -> np.ndarray:
+    """``|i/i0 − 1|`` from ``dλ/dφ1`` [-]; ``inf`` where the disc stands still or turns back.
+
+    With ``dλ/dφ1 >= 1/z1`` the disc's own rotation ``dφ2/dφ1 = dλ/dφ1 − 1/z1`` is not
+    negative: the ratio has passed through its pole, so its fluctuation is unbounded.
+    That happens right after the disc's angle jumps, where a thicker lobe's tip meets
+    a pin (the incoming contact's rate is infinite there).
+    """
+    return np.where(z1 * rate >= 1.0, np.inf, np.abs(ratio_deviation(rate, z1)))
+
+
+def solve(
+    drive: Drive,
+    profile_error: object,
+    bore_error: object = None,
+    *,
+    angles_per_pitch: int = 48,
+    turns: int = 1,
+) -> Solution:
+    """Solve the drive for each case.
+
+    Parameters
+    ----------
+    drive : Drive
+    profile_error : array_like, shape (), (S,) or (S, z1)
+        Profile error of every lobe [mm]: a scalar or ``(S,)`` is uniform over the lobes.
+    bore_error : array_like, shape (), (S,) or (S, N_cs), optional
+        Radial clearance of each bore beyond nominal [mm], on top of the designed
+        clearance of ``drive``; default 0. Ignored without an output mechanism.
+    angles_per_pitch : int
+        Grid points per ring-pin pitch of the input, ``2π/N``. Switches are solved
+        exactly; the grid only has to separate them (see the resolution test).
+    turns : int
+        Input turns of the cycle for per-tooth errors (one is enough, docs/model.md §4).
+
+    Returns
+    -------
+    Solution
+    """
+    z1, n = drive.z1, drive.ring_pins
+    delta = _as_cases(profile_error, z1, "profile_error")
+    s = delta.shape[0]
+    if np.any(delta >= max_profile_error(drive)):
+        raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
+    uniform = bool(np.all(delta == delta[:, :1]))
+    pitch = 2 * np.pi / n
+    if uniform:  # the ratio repeats every pitch (docs/model.md §4)
+        grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
+    else:
+        grid = np.linspace(0.0, turns * 2 * np.pi, turns * n * angles_per_pitch + 1)
+
+    cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
+    lag = tooth_envelope(drive, cycle_grid, delta, +1)
+    switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
+    deviation = fluctuation_of(lag.rate, z1).max(axis=1)
+    if switches.case.size:
+        at_switch = fluctuation_of(switches.rates, z1).max(axis=1)
+        np.maximum.at(deviation, switches.case, at_switch)
+
+    te_max = lag.rotation.max(axis=1)
+    if switches.case.size:
+        np.maximum.at(te_max, switches.case, switches.rotation)
+    te_min = _refine_min_lag(drive, cycle_grid, lag, delta)
+
+    phi0 = dphi = lost_motion = np.full(s, np.nan)
+    if drive.output is not None:
+        clearance = _as_cases(0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s)
+        if clearance.shape[0] != s:
+            raise ValueError(f"bore_error has {clearance.shape[0]} cases, profile_error {s}")
+        clearance = clearance + drive.designed_bore_clearance
+        phi0 = _phase_a(drive, delta)
+        dphi = _phase_b(drive, delta, clearance, phi0) - phi0
+        if uniform:
+            lost_motion = _lost_motion_uniform(drive, delta, clearance, lag, grid)
+        else:
+            turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
+            turn_lag = lag if turns == 1 else tooth_envelope(drive, turn, delta, +1)
+            lead = tooth_envelope(drive, turn, delta, -1)
+            lost_motion = _lost_motion(drive, delta, clearance, turn, turn_lag.rotation, lead.rotation)
+        lost_motion = lost_motion * ARCMIN_PER_RAD
+
+    return Solution(
+        fluctuation_percent=100 * deviation,
+        te_pp_arcsec=(te_max - te_min) * ARCSEC_PER_RAD,
+        phi0_rad=phi0,
+        dphi_rad=dphi,
+        lost_motion_arcmin=lost_motion,
+        input_angle=cycle_grid,
+        ratio=1.0 + ratio_deviation(lag.rate, z1),
+        transmission_error=lag.rotation,
+        carrying_pin=lag.pin,
+    )
+
+
+def solve_or_nan(drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, names, **options) -> dict:
+    """:func:`solve` of cases ``(S, z1)``, the figures ``names`` as arrays ``(S,)``, and
+    ``solved`` ``(S,)``: a case the solver cannot solve (:class:`SolverError`) gets NaN
+    figures and ``solved`` False, and the other cases of the batch are not lost."""
+    try:
+        exact = solve(drive, profile_error, bore_error, **options)
+        return {**{name: getattr(exact, name) for name in names}, "solved": np.ones(len(profile_error), bool)}
+    except SolverError:
+        if len(profile_error) == 1:
+            return {**{name: np.full(1, np.nan) for name in names}, "solved": np.zeros(1, bool)}
+    parts = [
+        solve_or_nan(
+            drive, profile_error[i : i + 1], None if bore_error is None else bore_error[i : i + 1], names, **options
+        )
+        for i in range(len(profile_error))
+    ]
+    return {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
+
+
+def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) -> _Envelope:
+    """Envelope at one angle per case, ``phi`` (S,)."""
+    env = tooth_envelope(drive, phi[:, None], delta, direction)
+    return _Envelope(env.rotation[:, 0], env.rate[:, 0], env.pin[:, 0])
+
+
+def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray) -> np.ndarray:
+    """Smallest lag over the cycle: the grid minimum refined by golden section."""
+    lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1))
+    # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
+    return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
+
+
+def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
+    """``φ0``: input rotation with the disc held at ``φ2 = 0`` until a tooth touches [rad].
+
+    Root of ``λ_lag(φ1) − φ1/z1`` (docs/model.md §5.1, phase A).
+    """
+    z1 = drive.z1
+
+    def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        env = _at_angle(drive, phi, delta[i], +1)
+        return env.rotation - phi / z1, env.rate - 1.0 / z1
+
+    lo = np.zeros(delta.shape[0])
+    hi = _expand(fdf, lo, 2 * delta.max(axis=1) / drive.eccentricity + 1e-9, positive=False)
+    phi0, converged = _rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
+    if not converged.all():
+        raise SolverError("phase A (φ0) did not converge")
+    # Without profile error a tooth touches at once (λ = 0 up to round-off).
+    return np.where(delta.max(axis=1) == 0, 0.0, phi0)
+
+
+def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.ndarray) -> np.ndarray:
+    """Input angle of the first driving-pin contact, output held, disc driven [rad].
+
+    Root of ``max_j |O2 + Rot(φ2) r_f,j − r_cs,j| − (e + Δd_j)`` (the seed's eq. 2).
+    """
+    z1, e = drive.z1, drive.eccentricity
+    bores, radius = _bore_geometry(drive)
+
+    def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        env = _at_angle(drive, phi, delta[i], +1)
+        disc = env.rotation - phi / z1
+        ddisc = env.rate - 1.0 / z1
+        centre = e * np.exp(1j * phi)[:, None]
+        gap = centre + (np.exp(1j * disc)[:, None] - 1.0) * bores  # bore centre − pin centre
+        dgap = 1j * centre + 1j * np.exp(1j * disc)[:, None] * bores * ddisc[:, None]
+        distance = np.abs(gap)
+        g = distance - e - clearance[i]
+        j = g.argmax(axis=1)[:, None]
+        dg = _dot(gap, dgap) / distance
+        return np.take_along_axis(g, j, 1)[:, 0], np.take_along_axis(dg, j, 1)[:, 0]
+
+    step = 2 * clearance.max(axis=1) * z1 / radius + 1e-9
+    hi = _expand(fdf, phi0, phi0 + step, positive=True)
+    phi, converged = _rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
+    if not converged.all():
+        raise SolverError("phase B (Δφ) did not converge")
+    # A bore without clearance touches its pin at once: |O2| = e when φ2 = 0.
+    return np.where(clearance.min(axis=1) == 0, phi0, phi)
+
+
+def _expand(
+    fdf: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray, positive: bool
+) -> np.ndarray:
+    """Move ``hi`` away from ``lo`` until ``f(hi)`` has the wanted sign."""
+    hi = hi.copy()
+    everything = np.arange(hi.size)
+    for _ in range(60):
+        f, _ = fdf(hi, everything)
+        short = f < 0 if positive else f > 0
+        if not short.any():
+            return hi
+        hi = np.where(short, lo + 2 * (hi - lo), hi)
+    raise SolverError("could not bracket the backlash root")
+
+
+def _bracket(grid: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The grid neighbours around index ``a`` of each case's grid ``(S, A)``; the cycle is
+    periodic, so at either end the bracket reaches one spacing beyond the grid."""
+    rows = np.arange(grid.shape[0])
+    last = grid.shape[1] - 1
+    first_step = grid[:, 1] - grid[:, 0]
+    last_step = grid[:, -1] - grid[:, -2]
+    lo = np.where(a > 0, grid[rows, np.maximum(a - 1, 0)], grid[rows, 0] - last_step)
+    hi = np.where(a < last, grid[rows, np.minimum(a + 1, last)], grid[rows, last] + first_step)
+    return lo, hi
+
+
+def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Each case's grid ``(S, A')``: ``grid`` plus points either side of every tip event.
+
+    A pin passing a lobe tip loses its lead contact and gains its lag contact where
+    its circle ``ρ_k(φ1)`` crosses the tip radius ``R + e − δ_j`` (docs/model.md §3.5); there
+    its ``λ`` jumps. With a lobe of almost no error that new contact can carry at
+    once, for less than a grid step; placing grid points either side of each event
+    makes every such carrier visible to the switch search.
+    """
+    r, e, n, z1 = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins, drive.z1
+    start, stop = float(grid[0]), float(grid[-1])
+    pin_angle = 2 * np.pi * np.arange(n) / n
+    # The pin opposite the eccentric passes a tip at φ1 = α_k + π, once per turn.
+    passes = pin_angle[:, None] + np.pi + 2 * np.pi * np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)[None, :]
+    passes = passes.ravel()  # (P,)
+    theta = pin_angle.repeat(passes.size // n) + passes / z1
+    lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
+    tip_radius = r + e - delta[:, lobe]  # (S, P)
+    cosine = np.clip((r * r + e * e - tip_radius**2) / (2 * r * e), -1.0, 1.0)
+    half_width = np.pi - np.arccos(cosine)  # ρ_k >= tip radius within ± this of the pass
+    events = np.concatenate([passes - half_width, passes + half_width], axis=1)
+    step = 1e-9  # [rad] either side of the event
+    events = np.concatenate([events - step, events + step], axis=1)
+    events = np.where((events > start) & (events < stop), events, start)  # outside: a repeat of the start
+    merged = np.concatenate([np.broadcast_to(grid, (delta.shape[0], grid.size)), events], axis=1)
+    return np.sort(merged, axis=1)
+
+
+def _lost_motion_uniform(
+    drive: Drive, delta: np.ndarray, clearance: np.ndarray, lag_cycle: _Envelope, cycle_grid: np.ndarray
+) -> np.ndarray:
+    """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle."""
+    n = drive.ring_pins
+    turn = np.linspace(0.0, 2 * np.pi, n * (cycle_grid.size - 1) + 1)
+    lag = _tile(lag_cycle.rotation, n)
+    lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
+    return _lost_motion(drive, delta, clearance, np.broadcast_to(turn, lag.shape), lag, lead)
+
+
+def _lost_motion(
+    drive: Drive, delta: np.ndarray, clearance: np.ndarray, turn: np.ndarray, lag: np.ndarray, lead: np.ndarray
+) -> np.ndarray:
+    """Lost motion at the output, the maximum over one input turn [rad].
+
+    At each ``φ1`` the output can reach ``ψ_max`` with the disc at its lag limit and
+    ``ψ_min`` with the disc at its lead limit; lost motion is ``ψ_max − ψ_min``: the
+    tooth play plus the bore play (docs/model.md §5.2), without linearising their sum.
+    ``turn`` is each case's grid over one turn ``(S, A)``, ``lag`` and ``lead`` the
+    envelopes on it.
+    """
+    z1 = drive.z1
+
+    def play(phi: np.ndarray, lag: np.ndarray, lead: np.ndarray) -> np.ndarray:
+        nominal = -phi / z1
+        return _output_range(drive, phi, nominal + lag, clearance, +1) - _output_range(
+            drive, phi, nominal + lead, clearance, -1
+        )
+
+    grid_play = play(turn, lag, lead)
+    best = grid_play.max(axis=1)
+    # Every grid maximum whose neighbourhood can hold more than the largest grid value:
+    # between grid points a peak rises above its grid point by at most about the play's
+    # change over one step. The narrowest peak may be the highest.
+    # The turn is periodic: the last point is the first again.
+    count = grid_play.shape[1]
+    index = np.arange(count)
+    left = grid_play[:, np.where(index > 0, index - 1, count - 2)]
+    right = grid_play[:, np.where(index < count - 1, index + 1, 1)]
+    rise = np.maximum(np.abs(grid_play - left), np.abs(right - grid_play))
+    peak = (grid_play >= left) & (grid_play >= right) & (grid_play + rise >= best[:, None])
+    case, a = np.nonzero(peak)
+    lo, hi = _bracket(turn[case], a)
+
+    def at(phi: np.ndarray) -> np.ndarray:
+        lag_at = tooth_envelope(drive, phi, delta[case], +1).rotation
+        lead_at = tooth_envelope(drive, phi, delta[case], -1).rotation
+        nominal = -phi / z1
+        return _output_range(drive, phi, nominal + lag_at, clearance[case], +1) - _output_range(
+            drive, phi, nominal + lead_at, clearance[case], -1
+        )
+
+    # The peak is often a kink of an envelope: 1e-9 rad there is ~1e-12 rad of play.
+    refined = _golden_max(at, lo, hi, 1e-9)
+    np.maximum.at(best, case, refined)
+    return best
+
+
+def _tile(per_pitch: np.ndarray, pitches: int) -> np.ndarray:
+    """Repeat values on ``[0, pitch]`` (end point included) over ``pitches`` pitches."""
+    body = np.tile(per_pitch[:, :-1], (1, pitches))
+    return np.concatenate([body, per_pitch[:, :1]], axis=1)

@@ -1,0 +1,1 @@
+"""The seed paper's printed tables as CSV (see montecarlo.paper.reproduce)."""

@@ -1,0 +1,226 @@
+"""The report's figures as inline SVG (matplotlib): yields, cost against yield, the
+distributions of the figures, ratio and TE curves, fit residuals.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from markupsafe import Markup
+
+LIMIT_COLOUR, FOCUS_COLOUR = "#b71c1c", "#1b5e20"
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    matplotlib.rcParams.update(
+        {"svg.fonttype": "none", "font.family": "sans-serif", "font.size": 9, "svg.hashsalt": "montecarlo"}
+    )
+    from matplotlib.figure import Figure
+
+    return Figure
+
+
+def _svg(figure) -> Markup:
+    """Inline SVG of a figure (no XML prolog, no fixed size: it scales with the page)."""
+    buffer = io.StringIO()
+    figure.savefig(buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
+    text = buffer.getvalue()
+    text = text[text.index("<svg") :]
+    # Width and height in pt make the figure a fixed size; the viewBox keeps its shape.
+    head, rest = text.split(">", 1)
+    head = " ".join(p for p in head.split(" ") if not p.startswith(("width=", "height=")))
+    return Markup(head + ' preserveAspectRatio="xMidYMid meet">' + rest)  # our own SVG: no user text in it
+
+
+def grade_label(g) -> str:
+    return f"IT{g}"
+
+
+def heatmap(summary: dict) -> Markup:
+    """Yield (lower confidence bound) over profile × bore grade, the recommendation boxed."""
+    Figure = _pyplot()
+    cells = summary["cells"]
+    profiles = sorted({c["profile_grade"] for c in cells})
+    bores = sorted({c["bore_grade"] for c in cells})
+    grid = np.full((len(profiles), len(bores)), np.nan)
+    for c in cells:
+        grid[profiles.index(c["profile_grade"]), bores.index(c["bore_grade"])] = c["yield"]
+    fig = Figure(figsize=(1.4 + 0.9 * len(bores), 1.2 + 0.6 * len(profiles)))
+    ax = fig.add_subplot()
+    image = ax.imshow(grid * 100, cmap="RdYlGn", vmin=0, vmax=100, aspect="auto", origin="lower")
+    for (i, j), value in np.ndenumerate(grid):
+        if np.isfinite(value):
+            ax.text(j, i, f"{100 * value:.0f}", ha="center", va="center", fontsize=8)
+    chosen = summary.get("recommended")
+    if chosen:
+        from matplotlib.patches import Rectangle
+
+        i, j = profiles.index(chosen["profile_grade"]), bores.index(chosen["bore_grade"])
+        ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="black", linewidth=2.5))
+    ax.set_xticks(range(len(bores)), [grade_label(b) for b in bores])
+    ax.set_yticks(range(len(profiles)), [grade_label(p) for p in profiles])
+    ax.set_xlabel("bore grade")
+    ax.set_ylabel("profile grade")
+    ax.set_title("Yield [%] per grade combination (box: recommended)")
+    fig.colorbar(image, ax=ax, label="yield [%]")
+    return _svg(fig)
+
+
+def cost_yield(summary: dict) -> Markup:
+    """Cost against the yield's lower bound, with the Pareto set joined and the target drawn."""
+    Figure = _pyplot()
+    cells = summary["cells"]
+    front = {tuple(p) for p in summary.get("analysis", {}).get("pareto", [])}
+    fig = Figure(figsize=(6.0, 3.6))
+    ax = fig.add_subplot()
+    ax.scatter(
+        [c["cost"] for c in cells],
+        [100 * c["yield_ci_low"] for c in cells],
+        s=18,
+        color="#607d8b",
+        label="grade combination",
+    )
+    line = sorted((c for c in cells if (c["profile_grade"], c["bore_grade"]) in front), key=lambda c: c["cost"])
+    if line:
+        ax.plot(
+            [c["cost"] for c in line],
+            [100 * c["yield_ci_low"] for c in line],
+            "-o",
+            color="#1565c0",
+            markersize=4,
+            label="Pareto set",
+        )
+        for c in line:
+            ax.annotate(
+                f"IT{c['profile_grade']}/IT{c['bore_grade']}",
+                (c["cost"], 100 * c["yield_ci_low"]),
+                textcoords="offset points",
+                xytext=(4, -10),
+                fontsize=7,
+            )
+    ax.axhline(100 * summary["limits"]["target_yield"], color=LIMIT_COLOUR, linestyle="--", label="target")
+    chosen = summary.get("recommended")
+    if chosen:
+        ax.scatter(
+            [chosen["cost"]],
+            [100 * chosen["yield_ci_low"]],
+            s=90,
+            facecolors="none",
+            edgecolors="black",
+            linewidths=2,
+            label="recommended",
+        )
+    ax.set_xlabel("relative cost")
+    ax.set_ylabel("yield, lower confidence bound [%]")
+    ax.set_title("Cost against yield")
+    ax.legend(fontsize=7, loc="lower right")
+    return _svg(fig)
+
+
+def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
+    """Histograms of fluctuation and lost motion for the focus combination and its neighbours."""
+    Figure = _pyplot()
+    focus = tuple(summary.get("analysis", {}).get("focus") or ())
+    if not focus:
+        return []
+    pg, bg = focus
+    present = set(map(tuple, samples[["profile_grade", "bore_grade"]].drop_duplicates().to_numpy().tolist()))
+    combos = [c for c in [(pg, bg), (pg - 1, bg), (pg + 1, bg), (pg, bg - 1), (pg, bg + 1)] if c in present]
+    figures = []
+    limits = summary["limits"]
+    for name, label, limit in (
+        ("fluctuation_percent", "transmission-ratio fluctuation [%]", limits["fluctuation_percent"]),
+        ("lost_motion_arcmin", "lost motion [arcmin]", limits["lost_motion_arcmin"]),
+    ):
+        values = samples[name].to_numpy(dtype=float)
+        if not np.isfinite(values).any():
+            continue
+        fig = Figure(figsize=(6.4, 3.4))
+        ax = fig.add_subplot()
+        finite = values[np.isfinite(values)]
+        bins = np.linspace(0.0, max(np.quantile(finite, 0.999), limit or 0.0) * 1.05, 50)
+        unbounded = 0
+        for k, (p, b) in enumerate(combos):
+            rows = samples[(samples["profile_grade"] == p) & (samples["bore_grade"] == b)][name].to_numpy(dtype=float)
+            unbounded += int(np.isinf(rows).sum())
+            ax.hist(
+                np.clip(rows[np.isfinite(rows)], bins[0], bins[-1]),
+                bins=bins,
+                histtype="step",
+                linewidth=2.2 if k == 0 else 1.0,
+                label=f"IT{p}/IT{b}" + (" (recommended)" if k == 0 else ""),
+            )
+        if limit is not None:
+            ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"limit {limit:g}")
+        ax.set_xlabel(label)
+        ax.set_ylabel("samples")
+        ax.set_title(f"Distribution of {label.split(' [')[0]}")
+        ax.legend(fontsize=7)
+        alt = (
+            f"Histogram of {label} for "
+            + ", ".join(f"IT{p}/IT{b}" for p, b in combos)
+            + (f", limit {limit:g}" if limit is not None else "")
+        )
+        note = f"{unbounded} sample(s) with unbounded fluctuation are not drawn." if unbounded else ""
+        figures.append({"svg": _svg(fig), "alt": alt, "note": note})
+    return figures
+
+
+def curves(folder: Path) -> Markup | None:
+    """Transmission ratio and transmission error of the worst sample and the uniform worst case."""
+    path = folder / "curves.parquet"
+    if not path.exists():
+        return None
+    data = pd.read_parquet(path)
+    Figure = _pyplot()
+    fig = Figure(figsize=(6.4, 5.0))
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for name, group in data.groupby("curve", sort=False):
+        ratio = group["ratio"].to_numpy(dtype=float)
+        ratio = np.where(np.isfinite(ratio), ratio, np.nan)
+        top.plot(group["input_angle_deg"], ratio, linewidth=0.8, label=name)
+        bottom.plot(group["input_angle_deg"], group["te_arcsec"], linewidth=0.8, label=name)
+    top.set_ylabel("i / i0 [-]")
+    top.set_title("Transmission ratio and transmission error over one input turn")
+    top.legend(fontsize=7)
+    bottom.set_ylabel("transmission error [arcsec]")
+    bottom.set_xlabel("input angle φ1 [°]")
+    return _svg(fig)
+
+
+def residuals(summary: dict) -> Markup | None:
+    """Residuals of the fitted Δφ surface against the fitted value."""
+    surfaces = summary.get("analysis", {}).get("surfaces", {})
+    if "dphi" not in surfaces or not surfaces.get("grid"):
+        return None
+    grid = pd.DataFrame(surfaces["grid"])
+    a = surfaces["dphi"]["coefficients"]["a"]["value"]
+    b = surfaces["dphi"]["coefficients"]["b"]["value"]
+    fitted = a * grid["bore_error_mm"] + b * grid["bore_error_mm"] * grid["profile_error_mm"]
+    Figure = _pyplot()
+    fig = Figure(figsize=(6.0, 3.0))
+    ax = fig.add_subplot()
+    ax.scatter(fitted * 1e3, (grid["dphi_rad"] - fitted) * 1e6, s=14, color="#1565c0", label="this fit")
+    paper = surfaces.get("paper")
+    if paper:
+        printed = paper["a"] * grid["bore_error_mm"] + paper["b"] * grid["bore_error_mm"] * grid["profile_error_mm"]
+        ax.scatter(
+            fitted * 1e3,
+            (grid["dphi_rad"] - printed) * 1e6,
+            s=14,
+            marker="x",
+            color="#ef6c00",
+            label="paper's printed equation",
+        )
+    ax.axhline(0, color="black", linewidth=0.6)
+    ax.set_xlabel("fitted Δφ [mrad]")
+    ax.set_ylabel("exact − fitted [µrad]")
+    ax.set_title("Residuals of the Δφ surface")
+    ax.legend(fontsize=7)
+    return _svg(fig)

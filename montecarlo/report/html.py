@@ -1,0 +1,213 @@
+"""Reports of a run: HTML (jinja2, every user string escaped), its PDF (WeasyPrint), the index.
+
+The report is made from the files of a run folder alone (``summary.json``, which
+describes the study as run, ``provenance.json``, ``samples.parquet`` and, where there
+is one, ``curves.parquet``), so ``montecarlo report RUN_DIR`` rebuilds it without
+solving anything or reading the study again. Figures are
+matplotlib SVG, inline in the HTML (and so vector in the PDF); text stays text in them.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+from importlib import resources
+from pathlib import Path
+
+import jinja2
+import pandas as pd
+
+from ..errors import InputError
+from ..io.files import atomic_write, write_text
+from .figures import cost_yield, curves, distributions, heatmap, residuals
+from .format import micrometres, num, pct, relative_percent
+
+log = logging.getLogger("montecarlo")
+
+
+class ReportError(InputError):
+    """The folder is not a run folder the report can be made from."""
+
+
+def _template(name: str) -> str:
+    """A template's text: installed as ``montecarlo.templates``, or ``templates/`` of a checkout."""
+    try:
+        return resources.files("montecarlo.templates").joinpath(name).read_text(encoding="utf-8")
+    except ModuleNotFoundError:  # running from a source tree, where templates/ sits beside the package
+        return (Path(__file__).resolve().parent.parent / "templates" / name).read_text(encoding="utf-8")
+
+
+def _environment() -> jinja2.Environment:
+    env = jinja2.Environment(loader=jinja2.FunctionLoader(_template), autoescape=True, undefined=jinja2.StrictUndefined)
+    env.filters["num"] = num
+    env.filters["pct"] = pct
+    env.filters["relpct"] = relative_percent
+    env.filters["um"] = lambda mm: "–" if mm is None else micrometres(mm)
+    return env
+
+
+# --------------------------------------------------------------------------- figures
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def _describe(distribution: dict) -> str:
+    kind = distribution["kind"]
+    if kind == "normal":
+        text = f"normal, truncated to the zone, cp = {distribution['cp']:g}"
+        cpk = distribution.get("cpk")
+        return text + (f", cpk = {cpk:g}" if cpk is not None else ", centred")
+    if kind == "empirical":
+        return f"empirical ({distribution['measured_fractions']} measured fractions, resampled)"
+    if kind == "worst":
+        return "every feature at its zone limit (the paper's worst case)"
+    return "uniform over the zone"
+
+
+def _drive_rows(drive: dict) -> list[tuple[str, str]]:
+    rows = [
+        ("lobes z1 / ring pins z2", f"{drive['z1']} / {drive['ring_pins']}"),
+        ("reduction ratio i0", f"{drive['z1']}"),
+    ]
+    if drive.get("module_mm") is not None:
+        rows.append(("module m", f"{drive['module_mm']:g} mm"))
+    rows += [
+        ("ring-pin circle radius R", f"{drive['pin_circle_radius_mm']:.4g} mm"),
+        ("eccentricity e", f"{drive['eccentricity_mm']:.4g} mm"),
+        ("ring-pin radius rp", f"{drive['pin_radius_mm']:.4g} mm"),
+        ("pitch diameter (profile tolerance size)", f"{drive['pitch_diameter_mm']:.4g} mm"),
+    ]
+    if "output_pins" in drive:
+        rows += [
+            ("output pins N_cs × diameter d_cs", f"{drive['output_pins']} × {drive['output_pin_diameter_mm']:g} mm"),
+            ("bolt circle D", f"{drive['bolt_circle_diameter_mm']:g} mm"),
+            ("bore diameter d_p (bore tolerance size)", f"{drive['bore_diameter_mm']:g} mm"),
+            ("designed radial bore clearance", micrometres(drive["designed_bore_clearance_mm"])),
+        ]
+    if drive.get("profile_modification_mm"):
+        rows.append(("designed profile modification", f"{1000 * drive['profile_modification_mm']:.3g} µm"))
+    return rows
+
+
+def _json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as error:
+        raise ReportError(f"{path}: damaged ({error}); run the study again") from None
+    if not isinstance(value, dict):
+        raise ReportError(f"{path}: damaged (not a JSON object); run the study again")
+    return value
+
+
+def context(folder: Path) -> dict:
+    """Everything the template needs, read from a run folder."""
+    for name in ("summary.json", "provenance.json", "samples.parquet"):
+        if not (folder / name).exists():
+            raise ReportError(f"{folder}: no {name}; not a finished run folder (run the study first)")
+    summary, provenance = _json(folder / "summary.json"), _json(folder / "provenance.json")
+    if "tolerances" not in summary or "drive" not in summary:
+        raise ReportError(
+            f"{folder / 'summary.json'}: written by an older version (no drive or tolerances); run the study again"
+        )
+    tolerances = summary["tolerances"]
+    try:
+        samples = pd.read_parquet(
+            folder / "samples.parquet",
+            columns=["profile_grade", "bore_grade", "fluctuation_percent", "lost_motion_arcmin"],
+        )
+    except Exception as error:  # pyarrow raises several kinds on a damaged file
+        raise ReportError(
+            f"{folder / 'samples.parquet'}: damaged ({type(error).__name__}); run the study again"
+        ) from None
+    analysis = summary.get("analysis", {})
+    reproduction = analysis.get("reproduction")
+    appendix = None
+    if reproduction:
+        frame = pd.DataFrame(reproduction)
+        errors = pd.to_numeric(frame["relative_error_percent"], errors="coerce")
+        appendix = {
+            "rows": reproduction,
+            "compared": int(errors.notna().sum()),
+            "largest": float(errors.abs().max()),
+            "median": float(errors.abs().median()),
+        }
+    return {
+        "summary": summary,
+        "provenance": provenance,
+        "analysis": analysis,
+        "drive_rows": _drive_rows(summary["drive"]),
+        "profile_distribution": _describe(tolerances["profile_distribution"]),
+        "bore_distribution": _describe(tolerances["bore_distribution"]),
+        "tooth_to_tooth": tolerances["tooth_to_tooth"],
+        "zones": tolerances["zones_mm"],
+        "figures": {
+            "heatmap": heatmap(summary),
+            "cost_yield": cost_yield(summary),
+            "distributions": distributions(summary, samples),
+            "curves": curves(folder),
+            "residuals": residuals(summary),
+        },
+        "appendix": appendix,
+    }
+
+
+def render_html(folder: Path) -> str:
+    return _environment().get_template("report.html").render(**context(folder))
+
+
+def write_pdf(html: str, target: Path) -> bool:
+    """The PDF of the report's HTML by WeasyPrint; False (and a warning) where it cannot run."""
+    try:
+        with warnings.catch_warnings():  # its notice about an optional font-subsetting library is not ours
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import weasyprint
+    except (ImportError, OSError) as error:  # OSError: the Pango libraries are missing
+        log.warning("report.pdf not written: WeasyPrint cannot run here (%s)", str(error).splitlines()[0])
+        return False
+    logging.getLogger("weasyprint").setLevel(logging.ERROR)
+    logging.getLogger("fontTools").setLevel(logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        atomic_write(target, lambda p: weasyprint.HTML(string=html, base_url=str(target.parent)).write_pdf(p))
+    return True
+
+
+def write_report(folder: Path) -> None:
+    """``report.html`` and ``report.pdf`` of a run folder, from its stored results."""
+    html = render_html(folder)
+    write_text(folder / "report.html", html)
+    write_pdf(html, folder / "report.pdf")
+
+
+def write_index(out: Path) -> None:
+    """``<out>/index.html``: every run folder with its date, answer, yield and status."""
+    runs = []
+    for folder in sorted(p for p in out.iterdir() if p.is_dir() and (p / "study.toml").exists()):
+        provenance = folder / "provenance.json"
+        summary_path = folder / "summary.json"
+        status = "complete" if provenance.exists() else "incomplete"
+        entry = {
+            "name": folder.name,
+            "title": folder.name,
+            "finished": None,
+            "recommendation": "",
+            "yield": "",
+            "status": status,
+            "link": None,
+        }
+        if summary_path.exists():
+            summary = json.loads(summary_path.read_text())
+            entry["title"] = summary.get("title", folder.name)
+            chosen = summary.get("recommended")
+            entry["recommendation"] = (
+                f"IT{chosen['profile_grade']} / IT{chosen['bore_grade']}" if chosen else "none reaches the target"
+            )
+            entry["yield"] = f"{100 * chosen['yield']:.1f} %" if chosen else ""
+        if provenance.exists():
+            entry["finished"] = json.loads(provenance.read_text()).get("finished")
+        if (folder / "report.html").exists():
+            entry["link"] = f"{folder.name}/report.html"
+        runs.append(entry)
+    write_text(out / "index.html", _environment().get_template("index.html").render(runs=runs))

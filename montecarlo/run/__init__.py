@@ -1,0 +1,3 @@
+"""Running studies: run folders, checkpoints and resume, locks, executors (Dask included),
+the JSON records.
+"""

@@ -1,0 +1,155 @@
+"""The run folder's JSON records: ``summary.json``, values made JSON-safe, the git commit for
+provenance.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+from ..errors import RunRefused
+from ..mc.study import Study
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout the package runs from, if it is one."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def read_json(path: Path, missing_ok: bool = False) -> dict | None:
+    """A JSON object from ``path``; None where it is missing or damaged (``missing_ok``)."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(value, dict):
+            return value
+    except (OSError, ValueError):
+        pass
+    if missing_ok:
+        return None
+    raise RunRefused(f"{path}: missing or damaged; run with --force to compute the run afresh")
+
+
+def json_default(value):
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def json_safe(value):
+    """JSON-ready: NaN as null, infinities as "inf"/"-inf", numpy scalars and arrays as Python."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist"):
+        return json_safe(value.tolist())
+    if isinstance(value, float):
+        if value != value:
+            return None
+        if value in (float("inf"), float("-inf")):
+            return "inf" if value > 0 else "-inf"
+    return value
+
+
+UNITS = {
+    "fluctuation_percent": "%",
+    "te_pp_arcsec": "arcsec",
+    "lost_motion_arcmin": "arcmin",
+    "phi0_rad": "rad",
+    "dphi_rad": "rad",
+    "yield": "share of drives, 0–1",
+    "cost": "relative cost units",
+    "zones_mm": "mm",
+}
+"""The unit of every figure in ``summary.json`` whose key does not carry its own."""
+
+
+def drive_record(study: Study) -> dict:
+    """The drive as numbers with their units in the keys (docs/model.md §2)."""
+    drive = study.drive
+    record = {
+        "z1": drive.z1,
+        "ring_pins": drive.ring_pins,
+        "module_mm": drive.module,
+        "pin_circle_radius_mm": drive.pin_circle_radius,
+        "eccentricity_mm": drive.eccentricity,
+        "pin_radius_mm": drive.pin_radius,
+        "pitch_diameter_mm": drive.pitch_diameter,
+        "profile_modification_mm": study.profile_modification,
+    }
+    if drive.output is not None:
+        o = drive.output
+        record |= {
+            "output_pins": o.output_pins,
+            "output_pin_diameter_mm": o.output_pin_diameter,
+            "bolt_circle_diameter_mm": o.bolt_circle_diameter,
+            "bore_diameter_mm": o.bore_diameter,
+            "designed_bore_clearance_mm": drive.designed_bore_clearance,
+        }
+    return record
+
+
+def tolerances_record(study: Study) -> dict:
+    """What was sampled: grades, their zones, the distributions and the tooth-to-tooth share."""
+
+    def distribution(d) -> dict:
+        record = {"kind": d.kind}
+        if d.kind == "normal":
+            record |= {"cp": d.cp, "cpk": d.cpk}
+        if d.kind == "empirical":
+            record["measured_fractions"] = len(d.fractions)
+        return record
+
+    return {
+        "profile_grades": list(study.profile_grades),
+        "bore_grades": list(study.bore_grades),
+        "zones_mm": {
+            f"{p}-{b}": list(study.zones(p, b)) for p in study.profile_grades for b in study.bore_grades
+        },  # profile zone δ_max, bore zone Δd_max of each combination
+        "profile_distribution": distribution(study.profile_distribution),
+        "bore_distribution": distribution(study.bore_distribution),
+        "tooth_to_tooth": study.tooth_to_tooth,
+        "sampling": study.sampling,
+        "cost": {
+            "profile": {str(g): c for g, c in study.profile_cost.items()},
+            "bore": {str(g): c for g, c in study.bore_cost.items()},
+        },
+    }
+
+
+def summary(
+    study: Study, cells: list[dict], chosen: dict | None, reason: str | None, decisions: dict | None = None
+) -> dict:
+    """``summary.json``: the study as run, its cells and the recommendation (or why there is
+    none), with the units of its figures: a report is made from it alone."""
+    return {
+        "study": study.name,
+        "title": study.title,
+        "seed": study.seed,
+        "samples": study.samples,
+        "units": UNITS,
+        "drive": json_safe(drive_record(study)),
+        "tolerances": json_safe(tolerances_record(study)),
+        "limits": {
+            "fluctuation_percent": study.limits.fluctuation_percent,
+            "lost_motion_arcmin": study.limits.lost_motion_arcmin,
+            "target_yield": study.limits.target_yield,
+            "confidence": study.limits.confidence,
+        },
+        "yield_interval": {
+            "method": "wilson" if study.sampling == "random" else "student t over scrambled Sobol' replicates",
+            "confidence": study.limits.confidence,
+        },
+        "sampling": study.sampling,
+        "cells": json_safe(cells),
+        "recommended": json_safe(chosen),
+        **({"reason": reason} if chosen is None else {}),
+        **({"analysis": json_safe(decisions)} if decisions is not None else {}),
+    }
