@@ -202,6 +202,11 @@ def _table1_sample(seed: int, profile_grade: int, bore_grade: int, sample: int):
         # had just appeared at a lobe tip, where it goes like a square root of the input
         # angle; its quintic interpolant read 1.46175 against the exact 0.99228 arcmin.
         (11, 2880, "contact at a lobe tip"),
+        # Issue 13, seed 5, IT7/IT7, a tip event (fluctuation 103 %): the outgoing pin's
+        # rate at a lead switch is 2.8e9 (its contact is about to vanish at a lobe tip);
+        # the switch's μ, extrapolated along that pin, read 4.30e-5 against 4.20e-5 rad,
+        # and lost motion 0.56720 against the exact 0.56386 arcmin.
+        (5, 867, "switch next to a lobe tip"),
     ],
 )
 def test_fast_lost_motion_of_the_samples_that_stopped_runs(seed, sample, why):

@@ -324,7 +324,10 @@ def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
         # λ is exact to ~1e-16 rad and the pins' rates differ by ~1e-4: the switch
         # angle is settled to ~1e-11 rad, far below anything the figures feel.
         if newton and previous <= 1e-11:
-            return new, mp + rp * (new - phi), rp, rq, True
+            # μ there along the flatter of the two contacts: next to a lobe tip one pin's
+            # rate reaches 1e9, and would carry the angle's last round-off into μ.
+            mu = mp + rp * (new - phi) if abs(rp) <= abs(rq) else mq + rq * (new - phi)
+            return new, mu, rp, rq, True
         phi = new
         if xh - xl <= 1e-13:
             break
