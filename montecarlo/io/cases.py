@@ -8,7 +8,12 @@ mechanism with a uniform bore clearance. Columns (units in the names):
 - ``profile_error_mm``: inward offset of every lobe;
 - optionally ``output_pins, output_pin_diameter_mm, bolt_circle_diameter_mm,
   bore_diameter_mm`` (all four or none) and ``bore_error_mm`` (radial clearance of
-  every bore beyond nominal, default 0).
+  every bore beyond nominal, default 0);
+- optionally the load (docs/model.md §8): ``rated_torque_nm`` and ``face_width_mm``,
+  with ``test_torque_nm`` (default 3 % of rated), ``contact_law`` (``hertz`` or
+  ``linear``), ``contact_stiffness_n_per_mm`` (linear only), ``youngs_modulus_mpa`` and
+  ``poisson_ratio`` (steel by default). A table with load columns gets the loaded
+  figures too (:data:`LOADED`), empty on rows without a torque.
 """
 
 from __future__ import annotations
@@ -25,11 +30,13 @@ import numpy as np
 from ..errors import InputError
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error, solve
-from .drive_keys import DRIVE_KEYS, MECHANISM, read_drive
+from ..model.loaded import FIGURES as LOADED
+from ..model.loaded import Load, LoadError, solve_loaded
+from .drive_keys import DRIVE_KEYS, LOAD_KEYS, MECHANISM, read_drive, read_load
 from .files import atomic_write, output_path
 from .text import ENCODING, decimal
 
-KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm")
+KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", *LOAD_KEYS)
 RESULTS = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
 
 
@@ -46,6 +53,7 @@ class Case:
     drive: Drive
     profile_error: float
     bore_error: float
+    load: Load | None = None
 
 
 def _number(path: Path, line: int, column: str, text: str) -> float:
@@ -83,6 +91,9 @@ class _Row:
             raise self.fail(key, "missing value")
         return _whole(self.path, self.line, key, self.given[key])
 
+    def word(self, key: str) -> str:
+        return self.given[key]
+
     def fail(self, key: str, message: str) -> CaseError:
         return CaseError(f"{self.path}:{self.line}: column {key}: {message}")
 
@@ -116,7 +127,7 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
         bore_error = _number(path, line, "bore_error_mm", given["bore_error_mm"])
         if bore_error < 0:
             raise CaseError(f"{path}:{line}: column bore_error_mm: must not be negative, got {bore_error:g}")
-    return Case(line, dict(row), drive, profile_error, bore_error)
+    return Case(line, dict(row), drive, profile_error, bore_error, read_load(_Row(path, line, given)))
 
 
 def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
@@ -157,7 +168,7 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
     return header, cases
 
 
-def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48) -> list[dict[str, float]]:
+def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | None = None) -> list[dict[str, float]]:
     """Solve every case, grouped by drive so each group is one vectorised solve.
 
     Returns one dict of :data:`RESULTS` per case, in input order (NaN where a row has
@@ -176,6 +187,14 @@ def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48) -> list[dict[str
         )
         for position, index in enumerate(members):
             results[index] = {name: float(getattr(solution, name)[position]) for name in RESULTS}
+    for index, case in enumerate(cases):
+        if case.load is not None:  # the reference solver, one case at a time
+            errors = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
+            try:
+                figures = solve_loaded(case.drive, np.full((1, case.drive.z1), case.profile_error), errors, case.load)
+            except LoadError as error:
+                raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
+            results[index] |= {name: float(figures[name][0]) for name in LOADED}
     return results
 
 
@@ -199,10 +218,11 @@ def evaluate_file(source: str | os.PathLike[str], target: str | os.PathLike[str]
     """``montecarlo evaluate``: read, solve and write; returns the number of cases."""
     target = output_path(target, [source])
     header, cases = read_cases(source)
-    results = evaluate(cases, angles_per_pitch)
+    results = evaluate(cases, angles_per_pitch, Path(source))
     rows = (
         {**{c: case.values.get(c, "") for c in header}, **{k: _format(v) for k, v in result.items()}}
         for case, result in zip(cases, results, strict=True)
     )
-    write_atomically(target, [*header, *RESULTS], rows)
+    loaded = any(c in LOAD_KEYS for c in header)
+    write_atomically(target, [*header, *RESULTS, *(LOADED if loaded else ())], rows)
     return len(cases)

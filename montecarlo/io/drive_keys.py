@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from ..model.geometry import Drive, GeometryError, OutputMechanism
+from ..model.loaded import LAWS, Load, LoadError
 
 MODULE_FORM = ("module_mm", "addendum_factor", "pin_factor")
 DIRECT_FORM = ("pin_circle_radius_mm", "eccentricity_mm", "pin_radius_mm")
@@ -38,6 +39,12 @@ FIELD_KEY = {
 MODULE_KEY = {"pin_circle_radius": "module_mm", "eccentricity": "addendum_factor", "pin_radius": "pin_factor"}
 """In the module form, the key each derived length comes from."""
 
+LOAD_KEYS = (
+    "rated_torque_nm", "face_width_mm", "test_torque_nm", "contact_law", "contact_stiffness_n_per_mm",
+    "youngs_modulus_mpa", "poisson_ratio",
+)  # fmt: skip
+"""The loaded drive's keys (docs/model.md §8): a case table's columns, a study's ``[load]``."""
+
 
 class DriveSource(Protocol):
     """What :func:`read_drive` needs of a reader (a CSV row, a TOML table)."""
@@ -47,6 +54,8 @@ class DriveSource(Protocol):
     def number(self, key: str, positive: bool = True) -> float: ...
 
     def whole(self, key: str) -> int: ...
+
+    def word(self, key: str) -> str: ...
 
     def fail(self, key: str, message: str) -> Exception: ...
 
@@ -88,3 +97,25 @@ def read_drive(source: DriveSource) -> Drive:
         if form == MODULE_FORM:  # R, e and rp were derived from these keys
             key = MODULE_KEY.get(error.field, key)
         raise source.fail(key, error.message) from None
+
+
+def read_load(source: DriveSource) -> Load | None:
+    """The load the keys of ``source`` describe (:data:`LOAD_KEYS`), or None where none is
+    given; a bad or missing key raises the reader's error naming it."""
+    if not any(source.has(k) for k in LOAD_KEYS):
+        return None
+    for key in ("rated_torque_nm", "face_width_mm"):
+        if not source.has(key):
+            raise source.fail(key, "missing (a loaded drive needs rated_torque_nm and face_width_mm)")
+    law = source.word("contact_law") if source.has("contact_law") else "hertz"
+    if law not in LAWS:
+        raise source.fail("contact_law", f"must be one of {', '.join(LAWS)}, got {law!r}")
+    numbers = {
+        key: source.number(key, positive=key != "poisson_ratio")
+        for key in LOAD_KEYS
+        if key != "contact_law" and source.has(key)
+    }
+    try:
+        return Load(contact_law=law, **numbers)
+    except LoadError as error:
+        raise source.fail(error.field, error.message) from None

@@ -233,6 +233,12 @@ class _DriveTable:
     def whole(self, key: str) -> int:
         return self.reader.integer(self.table, "drive", key)
 
+    def word(self, key: str) -> str:
+        value = self.table[key]
+        if not isinstance(value, str):
+            raise self.fail(key, f"must be text, got {value!r}")
+        return value
+
     def fail(self, key: str, message: str) -> StudyError:
         return self.reader.fail(f"drive.{key}", message)
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..numerics.roots import GOLDEN, golden_steps, safeguarded_steps
+from ..numerics.roots import GOLDEN, golden_steps, rtsafe
 from ..numerics.threads import in_slices
 from . import contact
 from .geometry import Drive
@@ -34,7 +34,6 @@ ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
 
 _ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
-_MAX_ITER = 200
 _SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
 
 
@@ -82,49 +81,6 @@ def actual_curve(drive: Drive, theta: np.ndarray, profile_error: np.ndarray) -> 
 
 
 # --------------------------------------------------------------------------- root finding
-
-
-def _rtsafe(
-    fdf: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
-    lo: np.ndarray,
-    hi: np.ndarray,
-    x0: np.ndarray,
-    xtol: float,
-    flo: np.ndarray | None = None,
-    fhi: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised Newton safeguarded by bisection, for ``f(lo)·f(hi) <= 0``.
-
-    ``fdf(x, index)`` returns ``f`` and ``df/dx`` at ``x`` for the flat elements
-    ``index``; only elements still moving are evaluated. Returns the root, flat, and
-    a mask of the elements that converged.
-    """
-    lo, hi = lo.ravel(), hi.ravel()
-    everything = np.arange(lo.size)
-    flo = fdf(lo, everything)[0] if flo is None else flo.ravel()
-    fhi = fdf(hi, everything)[0] if fhi is None else fhi.ravel()
-    lower_is_negative = flo <= 0
-    xl = np.where(lower_is_negative, lo, hi)  # f(xl) <= 0
-    xh = np.where(lower_is_negative, hi, lo)  # f(xh) >= 0
-    x = np.clip(x0.ravel(), np.minimum(lo, hi), np.maximum(lo, hi))
-    x = np.where(flo == 0, lo, np.where(fhi == 0, hi, x))
-    converged = (flo == 0) | (fhi == 0)
-    previous = np.abs(hi - lo)  # last step taken, for the bisection guard
-    todo = np.flatnonzero(~converged)
-    for _ in range(_MAX_ITER):
-        if todo.size == 0:
-            break
-        xt = x[todo]
-        f, df = fdf(xt, todo)
-        new, low, high, step = xt.copy(), xl[todo], xh[todo], previous[todo]
-        f, df = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(df, dtype=float)
-        safeguarded_steps(new, f, df, low, high, step)  # a NaN slope means bisection
-        xl[todo], xh[todo], previous[todo] = low, high, step
-        done = (step <= xtol) | (np.abs(high - low) <= xtol) | (f == 0)
-        x[todo] = new
-        converged[todo[done]] = True
-        todo = todo[~done]
-    return x, converged
 
 
 # --------------------------------------------------------------------------- contacts
@@ -298,7 +254,7 @@ def _locate_switches(
             with np.errstate(invalid="ignore"):  # a missing contact's NaN slope means bisection
                 return switch_gap(cp.rotation, cq.rotation, direction), direction * (cp.rate - cq.rate)
 
-        phi, converged = _rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
+        phi, converged = rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
         if not converged.all():
             raise SolverError("a carrying-pin switch did not converge")
         # Either side of the switch the outgoing and the incoming pin must carry. The
@@ -610,7 +566,7 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
 
     lo = np.zeros(delta.shape[0])
     hi = _expand(fdf, lo, 2 * delta.max(axis=1) / drive.eccentricity + 1e-9, positive=False)
-    phi0, converged = _rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
+    phi0, converged = rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase A (φ0) did not converge")
     # Without profile error a tooth touches at once (λ = 0 up to round-off).
@@ -640,7 +596,7 @@ def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.nd
 
     step = 2 * clearance.max(axis=1) * z1 / radius + 1e-9
     hi = _expand(fdf, phi0, phi0 + step, positive=True)
-    phi, converged = _rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
+    phi, converged = rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase B (Δφ) did not converge")
     # A bore without clearance touches its pin at once: |O2| = e when φ2 = 0.

@@ -16,6 +16,10 @@ rules, where an error would make the two solvers disagree, are written here only
 - :func:`golden_step`: golden-section search for the largest value of a unimodal
   function ([3] ch. 10); the smallest is the largest of the negated function.
 
+:func:`rtsafe` drives :func:`safeguarded_steps` over many roots at once in numpy, only
+the roots still moving evaluated (the exact solver's switches and backlash, the loaded
+drive's balances).
+
 The exact solver and the fast path stay independent where the audit compares them: each
 evaluates its own functions (the exact contact against the fast path's fitted tables),
 on its own grid, with its own stopping rule.
@@ -24,6 +28,7 @@ on its own grid, with its own stopping rule.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
@@ -117,3 +122,47 @@ def golden_steps(lo, hi, c, e, fc, fe, left):
     """:func:`golden_step` on arrays, in place; ``left`` (bool) receives which point is new."""
     for i in range(lo.size):
         lo[i], hi[i], c[i], e[i], fc[i], fe[i], left[i] = golden_step(lo[i], hi[i], c[i], e[i], fc[i], fe[i])
+
+
+def rtsafe(
+    fdf: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    x0: np.ndarray,
+    xtol: float,
+    flo: np.ndarray | None = None,
+    fhi: np.ndarray | None = None,
+    iterations: int = 200,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised Newton safeguarded by bisection, for ``f(lo)·f(hi) <= 0``.
+
+    ``fdf(x, index)`` returns ``f`` and ``df/dx`` at ``x`` for the flat elements
+    ``index``; only elements still moving are evaluated. Returns the root, flat, and
+    a mask of the elements that converged.
+    """
+    lo, hi = lo.ravel(), hi.ravel()
+    everything = np.arange(lo.size)
+    flo = fdf(lo, everything)[0] if flo is None else flo.ravel()
+    fhi = fdf(hi, everything)[0] if fhi is None else fhi.ravel()
+    lower_is_negative = flo <= 0
+    xl = np.where(lower_is_negative, lo, hi)  # f(xl) <= 0
+    xh = np.where(lower_is_negative, hi, lo)  # f(xh) >= 0
+    x = np.clip(x0.ravel(), np.minimum(lo, hi), np.maximum(lo, hi))
+    x = np.where(flo == 0, lo, np.where(fhi == 0, hi, x))
+    converged = (flo == 0) | (fhi == 0)
+    previous = np.abs(hi - lo)  # last step taken, for the bisection guard
+    todo = np.flatnonzero(~converged)
+    for _ in range(iterations):
+        if todo.size == 0:
+            break
+        xt = x[todo]
+        f, df = fdf(xt, todo)
+        new, low, high, step = xt.copy(), xl[todo], xh[todo], previous[todo]
+        f, df = np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(df, dtype=float)
+        safeguarded_steps(new, f, df, low, high, step)  # a NaN slope means bisection
+        xl[todo], xh[todo], previous[todo] = low, high, step
+        done = (step <= xtol) | (np.abs(high - low) <= xtol) | (f == 0)
+        x[todo] = new
+        converged[todo[done]] = True
+        todo = todo[~done]
+    return x, converged

@@ -1,0 +1,354 @@
+"""The drive under load, quasi-static (docs/model.md §8): the reference implementation.
+
+Rigid disc, eccentric and output flange; elastic ring-pin–lobe and output-pin–bore
+contacts, each a line contact of the disc's face width ``b``. At an input angle ``φ1``,
+input held, an output torque ``T`` turns the disc beyond its first tooth contact until
+the ring pins carry ``T`` about the disc centre, and the flange beyond its first bore
+contact until the bores carry it about the output axis; the output's twist is the sum.
+
+- **Gaps.** From the exact rigid contacts (:func:`montecarlo.model.contact.flank`): ring
+  pin ``k`` touches after the disc has turned by ``g_k = λ_k − λ_first`` (lag direction,
+  ``T > 0``; lead for ``T < 0``); bore ``j`` after the flange has turned by its own
+  contact angle minus the first one's (the bores' closed form, docs/model.md §5.2).
+- **Lever arms.** The contact normal runs through the pin centre; its arm about the disc
+  centre is ``a_k = |Γ·Γ'|/|Γ'|`` at the contact's point of the pin-centre curve ``Γ``
+  (so that ``dλ/dδ = 1/a_k``); a bore's is ``d|A_j − P_j|/dψ`` at its contact.
+- **Contact law.** ``hertz`` (default): the approach of two elastic cylinders in line
+  contact (docs/model.md §8.2, after Johnson [13] and Puttock & Thwaite [14]),
+  ``w = (F/πb)·Σ_i c_i·(2 ln(4R_i/a) − 1)``, ``c_i = (1 − ν²)/E``, half-width
+  ``a = sqrt(4FR/(πbE*))``, ``1/R = 1/R_1 + 1/R_2`` from the pin's and the profile's
+  (or the bore's) radii of curvature at the contact. Written ``w = F·(A − B ln F)``, its
+  inverse is the lower branch of Lambert's W. For steel it lies within 15 % of
+  Palmgren's empirical ``w = 3.84·10⁻⁵ F^0.9/b^0.8`` (a test checks). ``linear``:
+  ``F = k·w`` (for checks against closed forms).
+- **Balance.** ``Σ_k F_k(a_k(ψ − g_k)) a_k = T`` for the disc, the same over the bores for
+  the flange: each a monotone root in its angle, solved by safeguarded Newton
+  (:func:`montecarlo.numerics.roots.rtsafe`).
+
+The catalogue figures follow (:func:`solve_loaded`): lost motion between ``±T_test``,
+torsional stiffness between ``T_r/2`` and ``T_r``, transmission error at ``T_r``, the
+largest pin force and the pins in contact, each over one input turn. This module is the
+slow, independent reference the loaded fast path is checked against.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.special import lambertw
+
+from ..errors import InputError
+from ..numerics.roots import rtsafe
+from . import contact
+from .geometry import Drive
+
+ARCSEC_PER_RAD = 648000.0 / np.pi
+ARCMIN_PER_RAD = 10800.0 / np.pi
+LAWS = ("hertz", "linear")
+_NEVER = 1e3  # [rad] the gap of a contact that cannot close
+TEST_SHARE = 0.03  # the catalogues' test torque, 3 % of the rated torque
+STEEL_E_MPA, STEEL_POISSON = 210_000.0, 0.3
+FIGURES = (
+    "loaded_lost_motion_arcmin",
+    "torsional_stiffness_nm_per_arcmin",
+    "loaded_te_pp_arcsec",
+    "max_pin_force_n",
+    "pins_in_contact_min",
+    "pins_in_contact_max",
+)
+"""The loaded figures of a sample, as ``montecarlo evaluate`` and a run name them."""
+
+
+class LoadError(InputError):
+    """A load the model cannot take; the message names the field."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field, self.message = field, message
+
+
+@dataclass(frozen=True)
+class Load:
+    """What the loaded drive is asked to carry, and its contacts' material.
+
+    Parameters
+    ----------
+    rated_torque_nm : float
+        Rated output torque ``T_r`` [N·m].
+    face_width_mm : float
+        Contact length of every pin: the disc's thickness ``b`` [mm].
+    test_torque_nm : float or None
+        The lost-motion test torque ``T_test`` [N·m]; default 3 % of ``T_r``.
+    contact_law : {"hertz", "linear"}
+    contact_stiffness_n_per_mm : float or None
+        ``k`` of the linear law [N/mm] (that law only).
+    youngs_modulus_mpa, poisson_ratio : float
+        Of pins, disc and bores alike (steel by default).
+    """
+
+    rated_torque_nm: float
+    face_width_mm: float
+    test_torque_nm: float | None = None
+    contact_law: str = "hertz"
+    contact_stiffness_n_per_mm: float | None = None
+    youngs_modulus_mpa: float = STEEL_E_MPA
+    poisson_ratio: float = STEEL_POISSON
+
+    def __post_init__(self) -> None:
+        for name in ("rated_torque_nm", "face_width_mm", "youngs_modulus_mpa"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise LoadError(name, f"must be a positive number, got {value!r}")
+        if self.test_torque_nm is not None and not (
+            math.isfinite(self.test_torque_nm) and 0 < self.test_torque_nm <= self.rated_torque_nm
+        ):
+            raise LoadError("test_torque_nm", f"must lie in (0, rated_torque_nm], got {self.test_torque_nm!r}")
+        if self.contact_law not in LAWS:
+            raise LoadError("contact_law", f"must be one of {', '.join(LAWS)}, got {self.contact_law!r}")
+        if self.contact_law == "linear":
+            k = self.contact_stiffness_n_per_mm
+            if k is None or not (math.isfinite(k) and k > 0):
+                raise LoadError("contact_stiffness_n_per_mm", f"the linear law needs a positive stiffness, got {k!r}")
+        elif self.contact_stiffness_n_per_mm is not None:
+            raise LoadError("contact_stiffness_n_per_mm", "is for the linear law only (contact_law = linear)")
+        if not 0.0 <= self.poisson_ratio < 0.5:
+            raise LoadError("poisson_ratio", f"must lie in [0, 0.5), got {self.poisson_ratio!r}")
+
+    @property
+    def test_torque(self) -> float:
+        """``T_test`` [N·m]."""
+        return self.test_torque_nm if self.test_torque_nm is not None else TEST_SHARE * self.rated_torque_nm
+
+
+# --------------------------------------------------------------------------- the contact law
+
+
+def _law(load: Load, r1: np.ndarray, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` of ``w = F·(A − B ln F)`` for radii of curvature ``r1``, ``r2`` [mm]
+    (signed: negative concave), both bodies of the load's material."""
+    c = (1.0 - load.poisson_ratio**2) / load.youngs_modulus_mpa
+    e_star = 1.0 / (2.0 * c)
+    b = load.face_width_mm
+    with np.errstate(divide="ignore"):
+        relative = 1.0 / (1.0 / r1 + 1.0 / r2)
+    size = 2 * np.log(4 * np.abs(r1)) - 1 + 2 * np.log(4 * np.abs(r2)) - 1
+    a_coef = c / (np.pi * b) * (size - 2 * np.log(4 * relative / (np.pi * b * e_star)))
+    return a_coef, np.full_like(a_coef, 2 * c / (np.pi * b))
+
+
+def approach(load: Load, force: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+    """Normal approach ``w`` [mm] of a contact carrying ``force`` [N]."""
+    force = np.asarray(force, dtype=float)
+    if load.contact_law == "linear":
+        return force / load.contact_stiffness_n_per_mm
+    a_coef, b_coef = _law(load, r1, r2)
+    top = np.exp(a_coef / b_coef - 1.0)  # past this force the formula has no approach (see force)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(force > 0, force * (a_coef - b_coef * np.log(force)), 0.0)
+    return np.where(force > top, np.inf, w)
+
+
+def force(load: Load, w: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Contact force [N] at approach ``w`` [mm] (0 where ``w <= 0``) and ``dF/dw`` [N/mm]."""
+    w = np.asarray(w, dtype=float)
+    if load.contact_law == "linear":
+        k = load.contact_stiffness_n_per_mm
+        return np.where(w > 0, k * w, 0.0), np.where(w > 0, k, 0.0)
+    a_coef, b_coef = _law(load, r1, r2)
+    # w(F) rises to its largest value B·F* at F* = exp(A/B − 1), where the contact's
+    # half-width has outgrown its radii; past it, a steep straight line keeps a balance's
+    # trial angles monotone (a balance that ends there is refused by :func:`_balance`).
+    top = np.exp(a_coef / b_coef - 1.0)
+    w_top = b_coef * top
+    inside = (w > 0) & (w < w_top)
+    z = -np.where(inside, w, 0.0) / b_coef * np.exp(-a_coef / b_coef)
+    f = np.where(inside, np.exp(a_coef / b_coef + np.real(lambertw(np.maximum(z, -1 / np.e), -1))), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(inside, 1.0 / (a_coef - b_coef * np.log(f) - b_coef), 0.0)
+    beyond = w >= w_top
+    steep = 1e3 * top / w_top
+    f = np.where(beyond, top + (w - w_top) * steep, f)
+    slope = np.where(beyond, steep, slope)
+    return f, slope
+
+
+def overloaded(load: Load, w: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+    """Where the approach ``w`` is past the line-contact formula's reach (within 1 % of it)."""
+    if load.contact_law == "linear":
+        return np.zeros(np.shape(w), bool)
+    a_coef, b_coef = _law(load, r1, r2)
+    return w >= 0.99 * b_coef * np.exp(a_coef / b_coef - 1.0)
+
+
+# --------------------------------------------------------------------------- the contacts
+
+
+@njit(cache=True)
+def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, rotation, arm, radius):
+    """Every ring pin's first contact at every angle, ``(A, N)``: ``λ`` (``direction·∞``
+    where it cannot touch), its lever arm about the disc centre [mm] and the profile's
+    signed radius of curvature there [mm]."""
+    for a in range(angles.size):
+        phi = angles[a]
+        for k in range(int(n)):
+            lobe = contact.lobe(z1, n, direction, phi, k)
+            lam, _, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, k, delta[lobe])
+            if not exists or not math.isfinite(lam):
+                rotation[a, k], arm[a, k], radius[a, k] = direction * np.inf, np.nan, np.nan
+                continue
+            gx, gy, dx, dy = contact.curve(n, r, e, theta, delta[lobe])
+            speed = math.sqrt(dx * dx + dy * dy)
+            step = 1e-6
+            _, _, ax, ay = contact.curve(n, r, e, theta + step, delta[lobe])
+            _, _, bx, by = contact.curve(n, r, e, theta - step, delta[lobe])
+            ddx, ddy = (ax - bx) / (2 * step), (ay - by) / (2 * step)
+            kappa = (dx * ddy - dy * ddx) / speed**3  # of Γ, positive where convex
+            rotation[a, k] = lam
+            arm[a, k] = abs(gx * dx + gy * dy) / speed
+            radius[a, k] = (1.0 / kappa if kappa != 0.0 else np.inf) - rp  # the profile, Γ moved in by rp
+
+
+@dataclass(frozen=True)
+class _Side:
+    """One side's contacts at each angle ``(A, P)``: gaps beyond the first contact [rad]
+    (∞: never), lever arms [mm], radii of the two bodies [mm]; and the first contact's
+    rotation ``(A,)`` [rad]."""
+
+    first: np.ndarray
+    gap: np.ndarray
+    arm: np.ndarray
+    r1: np.ndarray
+    r2: np.ndarray
+
+
+def _ring_side(drive: Drive, angles: np.ndarray, delta: np.ndarray, direction: int) -> _Side:
+    shape = (angles.size, drive.ring_pins)
+    rotation, arm, radius = np.empty(shape), np.empty(shape), np.empty(shape)
+    _ring_contacts(
+        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, drive.pin_radius,
+        int(direction), np.ascontiguousarray(angles, dtype=float), np.ascontiguousarray(delta, dtype=float),
+        rotation, arm, radius,
+    )  # fmt: skip
+    first = rotation.min(axis=1) if direction > 0 else rotation.max(axis=1)
+    gap = direction * (rotation - first[:, None])  # ≥ 0; ∞ where the pin cannot touch
+    gap = np.where(np.isfinite(gap), gap, _NEVER)
+    # A flat stretch of profile: the body's size, not an infinite radius, bounds its approach.
+    profile = np.clip(np.nan_to_num(radius, nan=drive.pin_circle_radius), -drive.pin_circle_radius,
+                      drive.pin_circle_radius)  # fmt: skip
+    return _Side(first, gap, np.nan_to_num(arm, nan=0.0), np.full(shape, drive.pin_radius), profile)
+
+
+def _bore_side(drive: Drive, angles: np.ndarray, disc: np.ndarray, clearance: np.ndarray, direction: int) -> _Side:
+    """The bores with the disc at ``disc`` ``(A,)`` [rad]: each bore's own contact angle of
+    the flange (docs/model.md §5.2), its gap beyond the first, its lever arm."""
+    out = drive.output
+    radius = out.bolt_circle_diameter / 2
+    bores = radius * np.exp(1j * out.bore_angles)  # (N,)
+    centre = drive.eccentricity * np.exp(1j * angles)[:, None]
+    a = centre + np.exp(1j * disc)[:, None] * bores  # bore centres (A, N)
+    reach = drive.eccentricity + clearance[None, :]
+    cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
+    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
+    middle = np.angle(a * np.conj(bores))
+    own = middle + direction * half  # the flange angle at which each bore touches
+    first = own.min(axis=1) if direction > 0 else own.max(axis=1)
+    pin = np.exp(1j * own) * bores  # pin centres there
+    d = a - pin
+    arm = direction * np.imag(np.conj(d) * pin) / np.abs(d)  # d|A − P|/dψ, ≥ 0 at the contact
+    r1 = np.full(own.shape, out.output_pin_diameter / 2)
+    r2 = np.full(own.shape, -out.bore_diameter / 2)
+    return _Side(first, direction * (own - first[:, None]), np.maximum(arm, 0.0), r1, r2)
+
+
+def _balance(load: Load, side: _Side, torque_nmm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The turn ``ψ ≥ 0`` beyond the first contact that carries ``torque_nmm`` [N·mm] at
+    each angle, and every contact's force [N] there."""
+    arm, gap = side.arm, side.gap
+    rows = np.arange(gap.shape[0])
+    torque_nmm = np.broadcast_to(np.asarray(torque_nmm, dtype=float), rows.shape)
+    # Any one contact carrying the torque alone bounds the turn from above (every other
+    # contact helps): the best of them, over the contacts that can (an arm near zero, a
+    # pin on the line of centres, cannot).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alone = approach(load, torque_nmm[:, None] / arm, side.r1, side.r2)
+        bound = np.where((arm > 0) & np.isfinite(alone), gap + alone / arm, np.inf)
+    hi = bound.min(axis=1) * (1 + 1e-9) + 1e-300
+    if not np.all(np.isfinite(hi)):
+        raise LoadError("rated_torque_nm", "no contact can carry this torque within the line-contact formula")
+    lo = np.zeros_like(hi)
+
+    def fdf(psi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w = arm[i] * (psi[:, None] - gap[i])
+        f, slope = force(load, w, side.r1[i], side.r2[i])
+        return (f * arm[i]).sum(axis=1) - torque_nmm[i], (slope * arm[i] ** 2).sum(axis=1)
+
+    psi, converged = rtsafe(fdf, lo, hi, 0.5 * hi, 1e-16)
+    if not converged.all():
+        raise RuntimeError("a loaded balance did not converge")
+    w = arm * (psi[:, None] - gap)
+    if overloaded(load, w, side.r1, side.r2).any():
+        raise LoadError(
+            "rated_torque_nm",
+            "a contact is loaded past the line-contact formula (its half-width outgrows the "
+            "radii): the torque is far too high for this face width",
+        )
+    forces, _ = force(load, w, side.r1, side.r2)
+    return psi, forces
+
+
+def twist(
+    drive: Drive, load: Load, angles: np.ndarray, delta: np.ndarray, clearance: np.ndarray | None, torque_nm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Output angle [rad] at each input angle with the input held and the output loaded by
+    ``torque_nm`` (> 0 resists the input's positive motion, < 0 the other way; its sign
+    picks the lag or the lead contacts), and the ring-pin forces ``(A, N)`` [N].
+
+    ``clearance`` is each bore's whole radial clearance (designed plus error) [mm]; None
+    without an output mechanism (the twist is then the disc's)."""
+    direction = 1 if torque_nm > 0 else -1
+    t = abs(torque_nm) * 1000.0  # N·mm
+    ring = _ring_side(drive, angles, delta, direction)
+    psi, forces = _balance(load, ring, t)
+    disc = -angles / drive.z1 + ring.first + direction * psi
+    if drive.output is None or clearance is None:
+        return disc, forces
+    bores = _bore_side(drive, angles, disc, clearance, direction)
+    turn, _ = _balance(load, bores, t)
+    return bores.first + direction * turn, forces
+
+
+def solve_loaded(
+    drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, load: Load, angles_per_pitch: int = 4
+) -> dict[str, np.ndarray]:
+    """The loaded figures of each sample (:data:`FIGURES`), over one input turn.
+
+    ``profile_error`` ``(S, z1)`` and ``bore_error`` ``(S, N_cs)`` (beyond the designed
+    clearance) [mm], as :func:`montecarlo.model.kinematics.solve` takes them. The turn is
+    sampled at ``angles_per_pitch`` input angles per ring-pin pitch.
+    """
+    delta = np.atleast_2d(np.asarray(profile_error, dtype=float))
+    s = delta.shape[0]
+    angles = np.arange(drive.ring_pins * angles_per_pitch) * (2 * np.pi / (drive.ring_pins * angles_per_pitch))
+    bores = drive.output is not None
+    if bores:
+        errors = np.zeros((s, drive.output.output_pins)) if bore_error is None else np.atleast_2d(bore_error)
+        clearance = errors + drive.designed_bore_clearance
+    out = {name: np.empty(s) for name in FIGURES}
+    rated, test = load.rated_torque_nm, load.test_torque
+    for i in range(s):
+        c = clearance[i] if bores else None
+        plus, _ = twist(drive, load, angles, delta[i], c, test)
+        minus, _ = twist(drive, load, angles, delta[i], c, -test)
+        half, _ = twist(drive, load, angles, delta[i], c, rated / 2)
+        full, forces = twist(drive, load, angles, delta[i], c, rated)
+        out["loaded_lost_motion_arcmin"][i] = (plus - minus).max() * ARCMIN_PER_RAD
+        out["torsional_stiffness_nm_per_arcmin"][i] = ((rated - rated / 2) / ((full - half) * ARCMIN_PER_RAD)).min()
+        te = full + angles / drive.z1
+        out["loaded_te_pp_arcsec"][i] = (te.max() - te.min()) * ARCSEC_PER_RAD
+        out["max_pin_force_n"][i] = forces.max()
+        carrying = (forces > 0).sum(axis=1)
+        out["pins_in_contact_min"][i], out["pins_in_contact_max"][i] = carrying.min(), carrying.max()
+    return out
