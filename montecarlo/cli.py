@@ -59,13 +59,63 @@ _count = _whole(1, 10_000_000)
 _seed = _whole(0)
 
 
+EVALUATE_COLUMNS = """\
+input columns (one row per drive; units in the names):
+  z1                         lobes of the disc (ring pins z1 + 1)
+  module_mm, addendum_factor, pin_factor
+                             the module form, or instead the direct form:
+  pin_circle_radius_mm, eccentricity_mm, pin_radius_mm
+  profile_error_mm           inward offset of every lobe [mm], >= 0
+  output_pins, output_pin_diameter_mm, bolt_circle_diameter_mm, bore_diameter_mm
+                             the output mechanism (all four, or none)
+  bore_error_mm              radial clearance of every bore beyond nominal [mm], default 0
+  rated_torque_nm, face_width_mm
+                             the load [N·m, mm] (docs/model.md §8); with them, optionally
+  test_torque_nm             [N·m], default 3 % of rated
+  contact_law                hertz (default) or linear
+  contact_stiffness_n_per_mm [N/mm], linear law only
+  youngs_modulus_mpa, poisson_ratio
+                             [MPa, -], default steel: 210000, 0.3
+output columns (the input's, then):
+  fluctuation_percent [%], te_pp_arcsec [arcsec], phi0_rad [rad], dphi_rad [rad],
+  lost_motion_arcmin [arcmin]; with load columns also loaded_lost_motion_arcmin
+  [arcmin], torsional_stiffness_nm_per_arcmin [N·m/arcmin], loaded_te_pp_arcsec
+  [arcsec], max_pin_force_n [N], pins_in_contact_min, pins_in_contact_max
+"""
+
+RUN_KEYS = """\
+study file keys (TOML; units in the names; README "Studies" for the whole list):
+  [study]       name, title, seed, samples (per grade combination)
+  [drive]       z1, module_mm, addendum_factor, pin_factor (or pin_circle_radius_mm,
+                eccentricity_mm, pin_radius_mm); output_pins, output_pin_diameter_mm,
+                bolt_circle_diameter_mm, bore_diameter_mm; profile_modification_mm
+  [tolerances]  profile_grades, bore_grades (ISO 286 IT grades), distribution, cp, cpk,
+                tooth_to_tooth (0-1), bore_distribution, empirical_profile,
+                empirical_bore (CSV of fractions), sampling (random or sobol)
+  [limits]      fluctuation_percent [%], lost_motion_arcmin [arcmin], target_yield (0-1),
+                confidence (0-1)
+  [cost]        profile, bore: IT grade -> relative cost
+writes <out>/<name>/: report.html, report.pdf, summary.json, samples.parquet,
+results.parquet, curves.parquet, provenance.json, study.toml; and <out>/index.html
+"""
+
+REPORT_FILES = """\
+reads from each run folder: summary.json (the study as run, its cells and answer),
+provenance.json, samples.parquet (the figures of every sample) and, where there is one,
+curves.parquet; writes report.html and report.pdf there
+"""
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="montecarlo", description="Tolerance grades for cycloidal drives.")
     parser.add_argument("--version", action="version", version=f"montecarlo {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    evaluate = commands.add_parser("evaluate", help="solve a CSV of drives, one row per case")
-    evaluate.add_argument("cases", type=Path, help="input CSV (columns: see README)")
+    raw = argparse.RawDescriptionHelpFormatter
+    evaluate = commands.add_parser(
+        "evaluate", help="solve a CSV of drives, one row per case", epilog=EVALUATE_COLUMNS, formatter_class=raw
+    )
+    evaluate.add_argument("cases", type=Path, help="input CSV (columns below)")
     evaluate.add_argument("-o", "--output", type=Path, required=True, help="output CSV")
     evaluate.add_argument("--angles-per-pitch", type=_positive_int, default=48, help="grid per pin pitch (default 48)")
 
@@ -79,7 +129,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     reproduce.add_argument("--angles-per-pitch", type=_positive_int, default=48)
 
-    run = commands.add_parser("run", help="run studies (files or folders of *.toml) into report folders")
+    run = commands.add_parser(
+        "run", help="run studies (files or folders of *.toml) into report folders", epilog=RUN_KEYS, formatter_class=raw
+    )
     run.add_argument("studies", nargs="+", type=Path, help="study files or folders holding them")
     run.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default reports/)")
     run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
@@ -102,11 +154,20 @@ def _parser() -> argparse.ArgumentParser:
         "through the exact solver (about 30 samples/s)",
     )
     run.add_argument("--force", action="store_true", help="run again over a complete run")
-    run.add_argument("--if-changed", action="store_true", help="skip studies unchanged since their complete run")
+    run.add_argument(
+        "--if-changed",
+        action="store_true",
+        help="run a study over its complete run when its inputs changed (an unchanged one prints its stored answer)",
+    )
     run.add_argument("--strict", action="store_true", help="exit 1 when a study has no recommendation")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
 
-    report = commands.add_parser("report", help="rebuild report.html and report.pdf of run folders from their results")
+    report = commands.add_parser(
+        "report",
+        help="rebuild report.html and report.pdf of run folders from their results",
+        epilog=REPORT_FILES,
+        formatter_class=raw,
+    )
     report.add_argument("runs", nargs="+", type=Path, help="run folders (reports/<study>/)")
 
     allowable = commands.add_parser(

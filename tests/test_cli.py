@@ -171,3 +171,22 @@ def test_sobol_minimum_holds_for_samples_given_on_the_command_line(tmp_path, cap
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--samples" in err and "1,000" in err
     assert not out.exists()
+
+
+def test_every_command_help_lists_its_columns_and_keys(capsys):
+    # Issue 17: `evaluate --help` said only "columns: see README".
+    from montecarlo.io.cases import KNOWN, LOADED, RESULTS
+    from montecarlo.io.study import KEYS as STUDY_KEYS
+
+    def helped(*command):
+        with pytest.raises(SystemExit):
+            main([*command, "--help"])
+        return capsys.readouterr().out
+
+    text = helped("evaluate")
+    missing = [c for c in (*KNOWN, *RESULTS, *LOADED) if c not in text]
+    assert not missing, missing
+    text = helped("run")
+    missing = [f"{key}" for keys in STUDY_KEYS.values() for key in keys if key not in text]
+    assert not missing, missing
+    assert "summary.json" in helped("report")

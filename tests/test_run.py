@@ -53,10 +53,11 @@ def test_run_writes_every_file(clean_run):
 
 
 def test_finished_run_is_not_overwritten(clean_run, capsys):
+    # Issue 17: running it again is not an error (it was exit 2); its stored answer stands.
     study = clean_run / "study.toml"
     before = (clean_run / "summary.json").read_text()
-    assert main(["run", str(study), "--out", str(clean_run.parent), "--quiet"]) == 2
-    assert "--force" in capsys.readouterr().err
+    assert main(["run", str(study), "--out", str(clean_run.parent)]) == 0
+    assert "--force runs it again" in capsys.readouterr().err
     assert (clean_run / "summary.json").read_text() == before
 
 
@@ -150,3 +151,18 @@ def test_a_run_folder_rebuilds_its_report_without_the_files_the_study_read(tmp_p
     copied = load_study(out / "small" / "study.toml")
     assert copied.profile_distribution.fractions == (0.1, 0.4, 0.7, 0.9)
     assert main(["run", str(study_file), "--out", str(out), "--quiet"]) == 2  # the study itself now misses its CSV
+
+
+def test_running_a_complete_study_again_prints_its_stored_answer(tmp_path, capsys):
+    # Issue 17: re-running a complete study exited 2 (bad input); it is its answer.
+    study = write_study(tmp_path)
+    out = tmp_path / "reports"
+    assert main(["run", str(study), "--out", str(out), "--samples", "100", "--quiet"]) == 0
+    first = capsys.readouterr().out
+    report = (out / "small" / "report.html").stat().st_mtime_ns
+    assert main(["run", str(study), "--out", str(out), "--samples", "100", "--quiet"]) == 0
+    assert capsys.readouterr().out == first  # the same answer line
+    assert (out / "small" / "report.html").stat().st_mtime_ns == report  # nothing computed or written again
+    assert main(["run", str(study), "--out", str(out), "--samples", "200", "--quiet"]) == 2  # another version
+    err = capsys.readouterr().err
+    assert "--if-changed" in err and len(err.strip().splitlines()) == 1

@@ -33,7 +33,7 @@ from .text import ENCODING, decimal
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
-_KEYS = {
+KEYS = {
     "study": {"name", "title", "seed", "samples"},
     "drive": {
         "z1", "module_mm", "addendum_factor", "pin_factor", "pin_circle_radius_mm", "eccentricity_mm",
@@ -118,13 +118,13 @@ def load_study(path: str | Path) -> Study:
         raise StudyError(f"{path}: not valid TOML: {error}") from None
 
     for section in data:
-        if section not in _KEYS:
-            raise reader.fail(section, f"unknown table (known: {', '.join(_KEYS)})")
+        if section not in KEYS:
+            raise reader.fail(section, f"unknown table (known: {', '.join(KEYS)})")
         if not isinstance(data[section], dict):
             raise reader.fail(section, "must be a table")
         for key in data[section]:
-            if key not in _KEYS[section]:
-                raise reader.fail(f"{section}.{key}", f"unknown key (known: {', '.join(sorted(_KEYS[section]))})")
+            if key not in KEYS[section]:
+                raise reader.fail(f"{section}.{key}", f"unknown key (known: {', '.join(sorted(KEYS[section]))})")
     for section, keys in _REQUIRED.items():
         for key in keys:
             if key not in data.get(section, {}):

@@ -108,8 +108,10 @@ def run_study(
     Raises
     ------
     RunRefused
-        Another run holds the folder, or a complete run is there and neither ``force``
-        nor ``if_changed`` was given.
+        Another run holds the folder, or a complete run of another version of the study
+        is there and neither ``force`` nor ``if_changed`` was given. A complete run of
+        this very study is not run again (without ``force``): its stored answer is
+        returned.
     """
     folder = out / study.name
     say = progress or (lambda message: None)
@@ -119,15 +121,21 @@ def run_study(
         complete = is_complete(folder)
         if complete:
             previous = read_json(folder / "provenance.json")
-            if if_changed and previous.get("inputs") == digest:
+            if not force and previous.get("inputs") == digest:  # the same study, seed, code: its stored answer
                 stored = read_json(folder / "summary.json", missing_ok=True)
                 if stored is not None:
-                    say(f"{study.name}: unchanged since its complete run of {previous.get('finished')}; skipped")
+                    say(
+                        f"{study.name}: unchanged since its complete run of {previous.get('finished')}; its stored "
+                        "answer (--force runs it again)"
+                    )
                     return RunResult(folder, stored, skipped=True)
                 say(f"{folder / 'summary.json'}: damaged or missing; the run's end is computed again")
                 complete = False  # the checkpoints are kept: only the end is redone
             elif not force and not if_changed:
-                raise RunRefused(f"{folder}: holds a complete run of this study; use --force to run it again")
+                raise RunRefused(
+                    f"{folder}: holds a complete run of another version of this study (study, seed, samples or code "
+                    "changed); --if-changed runs the new one over it, --out keeps both"
+                )
         checkpoints = folder / "chunks"
         stamp = folder / "run.json"
         identity = {
