@@ -137,6 +137,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
     run.add_argument("--seed", type=_seed, help="random seed (overrides the study)")
     run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="what-if: a study value in place of the file's, checked as the file's (repeatable; e.g. "
+        "limits.lost_motion_arcmin=3.5, tolerances.bore_grades=[7,8]); recorded in provenance",
+    )
+    run.add_argument(
         "--workers",
         type=_count,
         default=1,
@@ -169,6 +178,18 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=raw,
     )
     report.add_argument("runs", nargs="+", type=Path, help="run folders (reports/<study>/)")
+
+    compare = commands.add_parser(
+        "compare",
+        help="what changed between two runs: study values, the verdict, every combination's yield",
+        epilog="reads each folder's summary.json; prints the differences and writes every combination's yield in "
+        "both runs, their change [percentage points] and whether each meets its target, to the CSV",
+    )
+    compare.add_argument("run_a", type=Path, help="the first run folder (reports/<study>/)")
+    compare.add_argument("run_b", type=Path, help="the second run folder")
+    compare.add_argument(
+        "-o", "--output", type=Path, default=Path("compare.csv"), help="CSV of every combination (default compare.csv)"
+    )
 
     allowable = commands.add_parser(
         "allowable", help="allowable bore or profile tolerance for a limit, and the coarsest IT grade"
@@ -256,7 +277,7 @@ def _run(args: argparse.Namespace) -> int:
         check_address(args.scheduler)
         require_dask()
     # Every study is read and checked before any is run: a typo stops the batch at once.
-    studies = [load_study(path) for path in _study_files(args.studies)]
+    studies = [load_study(path, args.overrides) for path in _study_files(args.studies)]
     if args.samples is not None:
         studies = [study.with_samples(args.samples) for study in studies]
     names = [s.name for s in studies]
@@ -293,12 +314,32 @@ def _run(args: argparse.Namespace) -> int:
                 f"{chosen['cost']:.2f}, yield {100 * chosen['yield']:.1f} % (lower bound "
                 f"{100 * chosen['yield_ci_low']:.1f} %) -> {result.folder / 'report.html'}"
             )
+            for c in result.summary.get("borderline", [])[:1]:  # the cheapest open question
+                low, high = 100 * c["yield_ci_low"], 100 * c["yield_ci_high"]
+                print(
+                    f"{study.name}: borderline: IT{c['profile_grade']}/IT{c['bore_grade']} (cost {c['cost']:.2f}, "
+                    f"yield {100 * c['yield']:.1f} %, interval {low:.1f}–{high:.1f} %) may also meet the target; "
+                    f"about {c['samples_to_decide']:,} samples per combination would decide"
+                )
         else:
             missed += 1
             print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
     if args.out.is_dir():
         write_index(args.out)
     return max(failed, 1 if (missed and args.strict) else EXIT_OK)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .io.files import output_path
+    from .report.compare import compare, format_rows, write_rows
+
+    target = output_path(args.output, [args.run_a / "summary.json", args.run_b / "summary.json"])
+    lines, rows = compare(args.run_a, args.run_b)
+    for line in [*lines, *format_rows(rows)]:
+        print(line)
+    write_rows(target, rows)
+    print(f"{len(rows)} combinations -> {target}")
+    return EXIT_OK
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -482,6 +523,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce": _reproduce,
         "run": _run,
         "report": _report,
+        "compare": _compare,
         "allowable": _allowable,
         "bench": _bench,
     }

@@ -311,3 +311,39 @@ def test_fluctuation_model_of_the_exact_grid_depends_on_delta_over_m():
     p, q = fit.coefficients["p"], fit.coefficients["q"]
     assert p["value"] + q["value"] == pytest.approx(0.0, abs=0.02)
     assert fit.rsquared > 0.99
+
+
+def test_capability_counts_ppm_beyond_the_limit_and_the_percentile_ppk():
+    from montecarlo.mc.yields import capability
+
+    values = np.linspace(0.0, 2.0, 10_001)  # uniform on [0, 2]
+    figures = capability(values, 1.8)
+    assert figures["beyond_ppm"] == pytest.approx(0.1e6, rel=1e-3)
+    # ISO 22514-2 percentile form: (USL − X50) / (X99.865 − X50) = 0.8 / 0.9973
+    assert figures["ppk"] == pytest.approx(0.8 / (2 * 0.99865 - 1.0), rel=1e-3)
+    stops = capability(np.array([0.1, 0.2, np.inf]), 1.0)  # a drive that stops reads ∞
+    assert stops["ppk"] == 0.0 and stops["beyond_ppm"] == pytest.approx(1e6 / 3)
+
+
+def test_samples_to_decide_follow_the_binomial_error():
+    from montecarlo.mc.yields import samples_to_decide
+
+    # p = 0.92 against a target of 0.90 at 95 %: z² p(1 − p)/(p − target)² = 706.7
+    assert samples_to_decide(0.92, 500, 0.90, 0.95) == 707
+    assert samples_to_decide(0.90, 500, 0.90, 0.95) is None
+    assert samples_to_decide(0.5, 5000, 0.9, 0.95) == 5000  # decided already: no fewer than seen
+
+
+def test_an_undecided_study_says_how_many_samples_would_decide_it(small):
+    from montecarlo.analysis.decisions import borderline
+
+    target = small.limits.target_yield
+    cells = [
+        {"profile_grade": 8, "bore_grade": 7, "cost": 1.0, "yield": target + 0.01, "yield_ci_low": target - 0.03,
+         "yield_ci_high": target + 0.04, "samples": 300, "decided": False, "samples_to_decide": 3000},
+        {"profile_grade": 6, "bore_grade": 7, "cost": 3.0, "yield": target - 0.2, "yield_ci_low": target - 0.25,
+         "yield_ci_high": target - 0.15, "samples": 300, "decided": True},
+    ]  # fmt: skip
+    chosen, reason = recommend(small, cells)
+    assert chosen is None and "3,000 samples" in reason and "IT8/IT7 is undecided" in reason
+    assert [b["profile_grade"] for b in borderline(small, cells, None)] == [8]

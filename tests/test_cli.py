@@ -190,3 +190,32 @@ def test_every_command_help_lists_its_columns_and_keys(capsys):
     missing = [f"{key}" for keys in STUDY_KEYS.values() for key in keys if key not in text]
     assert not missing, missing
     assert "summary.json" in helped("report")
+
+
+def test_a_what_if_is_validated_recorded_and_compared(tmp_path, capsys):
+    # Issue 17: --set overrides a study's values like the file would; compare shows what changed.
+    import csv
+    import json
+
+    from studies import write_study
+
+    study = write_study(tmp_path)
+    base, what_if = tmp_path / "base", tmp_path / "what-if"
+    assert main(["run", str(study), "--out", str(base), "--samples", "100", "--quiet"]) == 0
+    options = ["--set", "limits.lost_motion_arcmin=9", "--set", "limits.target_yield=0.5"]
+    assert main(["run", str(study), "--out", str(what_if), "--samples", "100", "--quiet", *options]) == 0
+    provenance = json.loads((what_if / "small" / "provenance.json").read_text(encoding="utf-8"))
+    assert provenance["overrides"] == ["limits.lost_motion_arcmin=9", "limits.target_yield=0.5"]
+    summary = json.loads((what_if / "small" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["limits"]["lost_motion_arcmin"] == 9 and summary["limits"]["target_yield"] == 0.5
+    capsys.readouterr()
+    assert main(["compare", str(base / "small"), str(what_if / "small"), "-o", str(tmp_path / "c.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "changed limits.lost_motion_arcmin" in out and "--set limits.target_yield=0.5" in out
+    rows = list(csv.DictReader((tmp_path / "c.csv").read_text(encoding="utf-8").splitlines()))
+    assert len(rows) == 2 and all(r["yield_b"] for r in rows)
+    # a bad value is refused like the file's, naming the option; nothing is written
+    assert main(["run", str(study), "--out", str(tmp_path / "bad"), "--set", "limits.target_yield=2"]) == 2
+    err = capsys.readouterr().err
+    assert "--set limits.target_yield=2" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()

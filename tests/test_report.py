@@ -1,8 +1,10 @@
 """Reports: rendered from a small stored run, parsed, and read back from the PDF."""
 
 import json
+import shutil
 from html.parser import HTMLParser
 
+import browser
 import pypdf
 import pytest
 
@@ -10,7 +12,9 @@ from montecarlo.cli import main
 from studies import SMALL, write_study
 
 HOSTILE = '<script>alert(1)</script> & "co"'
-SECTIONS = ("recommendation", "drive", "yield", "distributions", "curves", "regression", "methods", "provenance")
+SECTIONS = (
+    "recommendation", "drive", "yield", "distributions", "curves", "regression", "methods", "glossary", "provenance"
+)
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +143,23 @@ def test_report_command_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "summary.json" in err and len(err.strip().splitlines()) == 1
     assert list((tmp_path / "empty").iterdir()) == []
+
+
+@pytest.mark.skipif(browser.CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")
+@pytest.mark.parametrize("width", [1280, 390])
+def test_the_report_fits_the_screen_in_a_real_browser(run, tmp_path, width):
+    # Issue 17: the grade table overflowed at 1280 px; at 390 px provenance and a table ran
+    # off the screen and figure text was about 5 px.
+    measured = browser.measure(run / "report.html", width, tmp_path)
+    assert measured["width"] == width
+    assert measured["page"] <= width, f"the page scrolls sideways: {measured['page']} px"
+    assert not measured["outside"], measured["outside"][:5]
+    assert measured["smallest"] >= 9.0, measured["smallest_at"]
+    if width >= 1280:
+        assert not measured["scrolling"], measured["scrolling"]  # on a desktop nothing needs its own scrolling
+
+
+@pytest.mark.skipif(shutil.which("pdftotext") is None, reason="needs poppler's pdftotext (.ci/run installs it)")
+def test_the_pdf_keeps_every_word_within_its_margins(run):
+    # The page's margins are 14 mm left and right (@page in templates/report.html).
+    assert not browser.words_outside_margins(run / "report.pdf", (14.0, 14.0))

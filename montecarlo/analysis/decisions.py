@@ -69,12 +69,34 @@ def recommend(study: Study, cells: list[dict]) -> tuple[dict | None, str | None]
     feasible = [c for c in cells if c["yield_ci_low"] >= study.limits.target_yield]
     if not feasible:
         best = max(cells, key=lambda c: c["yield_ci_low"])
-        return None, (
+        reason = (
             f"no combination reaches a yield of {study.limits.target_yield:.1%} at {study.limits.confidence:.0%} "
             f"confidence; the best is IT{best['profile_grade']}/IT{best['bore_grade']} with a lower bound of "
             f"{best['yield_ci_low']:.1%}"
         )
+        open_ = [c for c in cells if not c.get("decided", True) and c.get("samples_to_decide")]
+        if open_:  # more samples would decide: say how many
+            c = min(open_, key=lambda c: (c["cost"], -c["yield"]))
+            reason += (
+                f"; IT{c['profile_grade']}/IT{c['bore_grade']} is undecided (yield {c['yield']:.1%}, interval "
+                f"{c['yield_ci_low']:.1%}–{c['yield_ci_high']:.1%}): about {c['samples_to_decide']:,} samples per "
+                "combination would decide it (--samples)"
+            )
+        return None, reason
     chosen = min(feasible, key=lambda c: (c["cost"], -c["yield_ci_low"], -c["profile_grade"], -c["bore_grade"]))
     return {
         k: chosen[k] for k in ("profile_grade", "bore_grade", "cost", "yield", "yield_ci_low", "yield_ci_high")
     }, None
+
+
+def borderline(study: Study, cells: list[dict], chosen: dict | None) -> list[dict]:
+    """The combinations cheaper than the recommendation (every one, without it) whose
+    yield interval straddles the target: more samples could make one of them the answer.
+    Cheapest first, each with about how many samples would decide it."""
+    cost = chosen["cost"] if chosen else math.inf
+    open_ = [c for c in cells if not c.get("decided", True) and c["cost"] < cost]
+    return [
+        {k: c.get(k) for k in ("profile_grade", "bore_grade", "cost", "yield", "yield_ci_low", "yield_ci_high",
+                               "samples", "samples_to_decide")}
+        for c in sorted(open_, key=lambda c: (c["cost"], -c["yield"]))
+    ]  # fmt: skip

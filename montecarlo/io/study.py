@@ -20,6 +20,7 @@ import csv
 import math
 import re
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import StudyError
@@ -51,10 +52,13 @@ _REQUIRED = {"study": ("name", "seed", "samples"), "drive": ("z1",), "tolerances
 
 
 class _Reader:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, overridden: dict[str, str] | None = None):
         self.path = path
+        self.overridden = overridden or {}
 
     def fail(self, key: str, message: str) -> StudyError:
+        if key in self.overridden:  # a what-if's value: name the option that gave it
+            return StudyError(f"--set {key}={self.overridden[key]}: {message} ({self.path})")
         return StudyError(f"{self.path}: {key}: {message}")
 
     def number(self, table: dict, section: str, key: str, *, positive: bool = True, default=None) -> float | None:
@@ -98,16 +102,40 @@ class _Reader:
         return tuple(sorted(grades))
 
 
-def load_study(path: str | Path) -> Study:
-    """Read and validate a study file.
+def parse_override(text: str) -> tuple[str, str, object]:
+    """``section.key=value`` (``montecarlo run --set``) as ``(section, key, value)``: the
+    value is read as TOML (``3.5``, ``[7, 8]``, ``"normal"``), or else taken as text."""
+    if "=" not in text:
+        raise StudyError(f"--set {text}: give section.key=value, e.g. limits.lost_motion_arcmin=3.5")
+    name, _, raw = text.partition("=")
+    section, dot, key = name.strip().partition(".")
+    if not dot or section not in KEYS:
+        raise StudyError(f"--set {text}: {name.strip()!r} is not section.key (sections: {', '.join(KEYS)})")
+    if key not in KEYS[section]:
+        raise StudyError(
+            f"--set {text}: unknown key {key!r} in [{section}] (known: {', '.join(sorted(KEYS[section]))})"
+        )
+    try:
+        value = tomllib.loads(f"value = {raw.strip()}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word: text (distribution=normal)
+    return section, key, value
+
+
+def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
+    """Read and validate a study file, with ``overrides`` (``section.key=value``, what-if
+    values from ``montecarlo run --set``) in place of the file's values, each checked as
+    the file's would be and recorded in the study's identity.
 
     Raises
     ------
     StudyError
-        One line: the file, the key, what is wrong.
+        One line: the file (or the ``--set`` option), the key, what is wrong.
     """
     path = Path(path)
-    reader = _Reader(path)
+    changes = [parse_override(text) for text in overrides]
+    reader = _Reader(path, {f"{section}.{key}": text.partition("=")[2].strip()
+                            for (section, key, _), text in zip(changes, overrides, strict=True)})  # fmt: skip
     try:
         text = path.read_text(encoding=ENCODING)
     except (OSError, UnicodeDecodeError) as error:
@@ -116,6 +144,10 @@ def load_study(path: str | Path) -> Study:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise StudyError(f"{path}: not valid TOML: {error}") from None
+    for section, key, value in changes:
+        if not isinstance(data.get(section, {}), dict):
+            raise reader.fail(section, "must be a table")
+        data.setdefault(section, {})[key] = value
 
     for section in data:
         if section not in KEYS:
@@ -210,7 +242,7 @@ def load_study(path: str | Path) -> Study:
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
         profile_distribution=profile_distribution, bore_distribution=bore_distribution, tooth_to_tooth=share,
         limits=Limits(fluctuation, lost_motion, target, confidence), profile_cost=profile_cost, bore_cost=bore_cost,
-        sampling=sampling,
+        sampling=sampling, overrides=tuple(overrides),
     )  # fmt: skip
 
 

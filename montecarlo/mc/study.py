@@ -61,11 +61,14 @@ class Study:
     profile_cost: dict[int, float]
     bore_cost: dict[int, float]
     sampling: str = "random"  # "random" (pseudo-random) or "sobol" (randomised quasi-Monte Carlo)
+    overrides: tuple[str, ...] = ()  # what-if values over the file's ("section.key=value", montecarlo run --set)
 
     @property
     def digest(self) -> str:
-        """SHA-256 of the study file's text, the study's identity in provenance."""
-        return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
+        """SHA-256 of the study file's text and any what-if values over it: the study's
+        identity in provenance."""
+        text = self.text if not self.overrides else self.text + "\0" + "\0".join(self.overrides)
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
     def zones(self, profile_grade: int, bore_grade: int) -> tuple[float, float]:
         """``(δ_max, Δd_max)`` of a grade combination [mm]."""

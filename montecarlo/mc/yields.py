@@ -23,8 +23,54 @@ def passes(study: Study, frame: pd.DataFrame) -> np.ndarray:
     return ok
 
 
+PPK_QUANTILE = 0.99865  # the 3σ point of a normal distribution, one-sided (ISO 22514-2 percentile method)
+
+
+def limits_of(study: Study) -> dict[str, float]:
+    """The upper limit of each metric the study holds drives to."""
+    limits = {"fluctuation_percent": study.limits.fluctuation_percent}
+    if study.limits.lost_motion_arcmin is not None:
+        limits["lost_motion_arcmin"] = study.limits.lost_motion_arcmin
+    return limits
+
+
+def capability(values: np.ndarray, limit: float) -> dict:
+    """The share of drives beyond an upper limit [ppm] and the process performance index
+    ``Ppk = (USL − X50)/(X99.865 − X50)`` (ISO 22514-2, percentile method: the figures are
+    far from normal, a drive that stops reads ∞). Its upper quantile needs some thousand
+    samples to be more than indicative."""
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return {"beyond_ppm": None, "ppk": None}
+    beyond = float(np.mean(values > limit)) * 1e6
+    # Order statistics, not interpolated: an ∞ among them stays ∞ rather than NaN.
+    median = float(np.quantile(values, 0.5, method="inverted_cdf"))
+    upper = float(np.quantile(values, PPK_QUANTILE, method="inverted_cdf"))
+    spread = upper - median
+    if not math.isfinite(spread):
+        ppk = 0.0 if median < limit else -math.inf
+    else:
+        ppk = (limit - median) / spread if spread > 0 else (math.inf if median <= limit else -math.inf)
+    return {"beyond_ppm": beyond, "ppk": float(ppk)}
+
+
+def samples_to_decide(p: float, n: int, target: float, confidence: float) -> int | None:
+    """About how many samples would put the yield's interval clear of the target, at the
+    yield seen so far (normal approximation of the binomial); None where the yield seen
+    equals the target (no number of samples decides it)."""
+    from scipy.stats import norm
+
+    if p == target:
+        return None
+    z = float(norm.ppf(1 - (1 - confidence) / 2))
+    variance = max(p * (1 - p), 1.0 / max(n, 1))  # a yield of 0 or 1 still has its binomial error
+    return max(n, math.ceil(z * z * variance / (p - target) ** 2))
+
+
 def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
-    """Per grade combination: yield with its Wilson interval, quantiles, worst sample, cost."""
+    """Per grade combination: yield with its Wilson interval, quantiles, worst sample, cost;
+    per limit the share of drives beyond it in ppm and Ppk; whether the interval decides
+    against the target, and if not about how many samples would."""
     alpha = 1.0 - study.limits.confidence
     cells = []
     for (pg, bg), group in samples.groupby(["profile_grade", "bore_grade"], sort=True):
@@ -57,6 +103,13 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
             cell[f"{name}_max"] = float(np.nanmax(values))
         worst = group["fluctuation_percent"].to_numpy()
         cell["worst_sample"] = int(group["sample"].to_numpy()[np.argmax(np.nan_to_num(worst, posinf=np.inf))])
+        for name, limit in limits_of(study).items():
+            figures = capability(group[name].to_numpy(), limit)
+            cell[f"{name}_beyond_ppm"], cell[f"{name}_ppk"] = figures["beyond_ppm"], figures["ppk"]
+        target = study.limits.target_yield
+        cell["decided"] = bool(cell["yield_ci_low"] >= target or cell["yield_ci_high"] < target)
+        if not cell["decided"]:
+            cell["samples_to_decide"] = samples_to_decide(cell["yield"], n, target, study.limits.confidence)
         cells.append(cell)
     return cells
 

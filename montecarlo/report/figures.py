@@ -19,7 +19,7 @@ def _pyplot():
 
     matplotlib.use("Agg")
     matplotlib.rcParams.update(
-        {"svg.fonttype": "none", "font.family": "sans-serif", "font.size": 9, "svg.hashsalt": "montecarlo"}
+        {"svg.fonttype": "none", "font.family": "sans-serif", "font.size": 10, "svg.hashsalt": "montecarlo"}
     )
     from matplotlib.figure import Figure
 
@@ -56,7 +56,7 @@ def heatmap(summary: dict) -> Markup:
     image = ax.imshow(grid * 100, cmap="RdYlGn", vmin=0, vmax=100, aspect="auto", origin="lower")
     for (i, j), value in np.ndenumerate(grid):
         if np.isfinite(value):
-            ax.text(j, i, f"{100 * value:.0f}", ha="center", va="center", fontsize=8)
+            ax.text(j, i, f"{100 * value:.0f}", ha="center", va="center", fontsize=9)
     chosen = summary.get("recommended")
     if chosen:
         from matplotlib.patches import Rectangle
@@ -102,7 +102,7 @@ def cost_yield(summary: dict) -> Markup:
                 (c["cost"], 100 * c["yield_ci_low"]),
                 textcoords="offset points",
                 xytext=(4, -10),
-                fontsize=7,
+                fontsize=9,
             )
     ax.axhline(100 * summary["limits"]["target_yield"], color=LIMIT_COLOUR, linestyle="--", label="target")
     chosen = summary.get("recommended")
@@ -119,7 +119,7 @@ def cost_yield(summary: dict) -> Markup:
     ax.set_xlabel("relative cost")
     ax.set_ylabel("yield, lower confidence bound [%]")
     ax.set_title("Cost against yield")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=9, loc="lower right")
     return _svg(fig)
 
 
@@ -134,40 +134,55 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
     combos = [c for c in [(pg, bg), (pg - 1, bg), (pg + 1, bg), (pg, bg - 1), (pg, bg + 1)] if c in present]
     figures = []
     limits = summary["limits"]
-    for name, label, limit in (
-        ("fluctuation_percent", "transmission-ratio fluctuation [%]", limits["fluctuation_percent"]),
-        ("lost_motion_arcmin", "lost motion [arcmin]", limits["lost_motion_arcmin"]),
+    for name, label, unit, limit in (
+        ("fluctuation_percent", "transmission-ratio fluctuation [%]", "%", limits["fluctuation_percent"]),
+        ("lost_motion_arcmin", "lost motion [arcmin]", "arcmin", limits["lost_motion_arcmin"]),
     ):
-        values = samples[name].to_numpy(dtype=float)
-        if not np.isfinite(values).any():
+        groups = {
+            (p, b): samples[(samples["profile_grade"] == p) & (samples["bore_grade"] == b)][name].to_numpy(dtype=float)
+            for p, b in combos
+        }
+        shown = np.concatenate(list(groups.values()))
+        finite = shown[np.isfinite(shown)]
+        if finite.size == 0:
             continue
-        fig = Figure(figsize=(6.4, 3.4))
+        fig = Figure(figsize=(6.4, 3.6))
         ax = fig.add_subplot()
-        finite = values[np.isfinite(values)]
-        bins = np.linspace(0.0, max(np.quantile(finite, 0.999), limit or 0.0) * 1.05, 50)
-        unbounded = 0
-        for k, (p, b) in enumerate(combos):
-            rows = samples[(samples["profile_grade"] == p) & (samples["bore_grade"] == b)][name].to_numpy(dtype=float)
-            unbounded += int(np.isinf(rows).sum())
+        # The shown combinations' own range (not the whole run's); a sample beyond it is
+        # counted in the note rather than piled into the last bin.
+        top = max(float(np.quantile(finite, 0.995)), limit or 0.0) * 1.08
+        bins = np.linspace(0.0, top, 50)
+        beyond_axis = 0
+        for k, ((p, b), rows) in enumerate(groups.items()):
+            inside = rows[np.isfinite(rows) & (rows <= top)]
+            beyond_axis += int(rows.size - inside.size)
+            share = float(np.mean(~(rows <= limit))) if limit is not None and rows.size else None  # ∞ counts
+            tag = f", {100 * share:.1f} % beyond the limit" if share is not None else ""
             ax.hist(
-                np.clip(rows[np.isfinite(rows)], bins[0], bins[-1]),
+                inside,
                 bins=bins,
                 histtype="step",
                 linewidth=2.2 if k == 0 else 1.0,
-                label=f"IT{p}/IT{b}" + (" (recommended)" if k == 0 else ""),
+                label=f"IT{p}/IT{b}" + (" (recommended)" if k == 0 and summary.get("recommended") else "") + tag,
             )
         if limit is not None:
-            ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"limit {limit:g}")
+            ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"limit {limit:g} {unit}")
+        ax.set_xlim(0.0, top)
         ax.set_xlabel(label)
         ax.set_ylabel("samples")
         ax.set_title(f"Distribution of {label.split(' [')[0]}")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=9)
         alt = (
             f"Histogram of {label} for "
             + ", ".join(f"IT{p}/IT{b}" for p, b in combos)
-            + (f", limit {limit:g}" if limit is not None else "")
+            + (f", limit {limit:g} {unit}" if limit is not None else "")
         )
-        note = f"{unbounded} sample(s) with unbounded fluctuation are not drawn." if unbounded else ""
+        note = (
+            f"{beyond_axis} sample(s) lie beyond the axis (unbounded fluctuation or past the shown range); "
+            "the shares beyond the limit count them."
+            if beyond_axis
+            else ""
+        )
         figures.append({"svg": _svg(fig), "alt": alt, "note": note})
     return figures
 
@@ -188,7 +203,7 @@ def curves(folder: Path) -> Markup | None:
         bottom.plot(group["input_angle_deg"], group["te_arcsec"], linewidth=0.8, label=name)
     top.set_ylabel("i / i0 [-]")
     top.set_title("Transmission ratio and transmission error over one input turn")
-    top.legend(fontsize=7)
+    top.legend(fontsize=9)
     bottom.set_ylabel("transmission error [arcsec]")
     bottom.set_xlabel("input angle φ1 [°]")
     return _svg(fig)
@@ -222,5 +237,5 @@ def residuals(summary: dict) -> Markup | None:
     ax.set_xlabel("fitted Δφ [mrad]")
     ax.set_ylabel("exact − fitted [µrad]")
     ax.set_title("Residuals of the Δφ surface")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=9)
     return _svg(fig)

@@ -39,3 +39,12 @@ def relative_percent(value) -> str:
 def micrometres(mm: float) -> str:
     """``mm`` in µm to 3 digits; round-off below 1 pm shows as 0."""
     return "0 µm" if abs(mm) < 1e-9 else f"{1000 * mm:.3g} µm"
+
+
+def ppm(value) -> str:
+    """Parts per million, as a planner reads them: "none of the samples" when zero."""
+    if value is None:
+        return "–"
+    if value == 0:
+        return "none of the samples"
+    return f"{value:,.0f} ppm"

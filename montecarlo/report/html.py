@@ -21,7 +21,7 @@ import pandas as pd
 from ..errors import InputError
 from ..io.files import atomic_write, write_text
 from .figures import cost_yield, curves, distributions, heatmap, residuals
-from .format import micrometres, num, pct, relative_percent
+from .format import micrometres, num, pct, ppm, relative_percent
 
 log = logging.getLogger("montecarlo")
 
@@ -43,6 +43,7 @@ def _environment() -> jinja2.Environment:
     env.filters["num"] = num
     env.filters["pct"] = pct
     env.filters["relpct"] = relative_percent
+    env.filters["ppm"] = ppm
     env.filters["um"] = lambda mm: "–" if mm is None else micrometres(mm)
     return env
 

@@ -8,6 +8,7 @@ import json
 import subprocess
 from pathlib import Path
 
+from ..analysis.decisions import borderline
 from ..errors import RunRefused
 from ..mc.study import Study
 
@@ -134,6 +135,7 @@ def summary(
         "title": study.title,
         "seed": study.seed,
         "samples": study.samples,
+        "overrides": list(study.overrides),
         "units": UNITS,
         "drive": json_safe(drive_record(study)),
         "tolerances": json_safe(tolerances_record(study)),
@@ -150,6 +152,7 @@ def summary(
         "sampling": study.sampling,
         "cells": json_safe(cells),
         "recommended": json_safe(chosen),
+        "borderline": json_safe(borderline(study, cells, chosen)),
         **({"reason": reason} if chosen is None else {}),
         **({"analysis": json_safe(decisions)} if decisions is not None else {}),
     }

@@ -81,6 +81,12 @@ def _copy_study(study: Study, folder: Path) -> None:
         text = re.sub(
             rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, count=1, flags=re.M
         )
+    if study.overrides:  # a what-if: the values that replaced the file's, as given
+        text = (
+            "# This run's what-if values replace the file's below (montecarlo run --set):\n"
+            + "".join(f"#   --set {o}\n" for o in study.overrides)
+            + text
+        )
     write_text(folder / "study.toml", text)
 
 
@@ -214,6 +220,7 @@ def run_study(
             "study": study.name,
             "study_file": str(study.path),
             "study_sha256": study.digest,
+            "overrides": list(study.overrides),
             "inputs": digest,
             "seed": study.seed,
             "samples_per_combination": study.samples,

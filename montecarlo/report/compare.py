@@ -1,0 +1,126 @@
+"""Two runs side by side (``montecarlo compare RUN_A RUN_B``): what a what-if changed.
+
+Read from each run folder's ``summary.json`` alone: the study values that differ (limits,
+target, grades, distributions, the what-if values given with ``--set``), the verdict of
+each, and every grade combination's yield in both, with the change in percentage points.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from ..errors import InputError
+from ..io.files import atomic_write
+
+COLUMNS = (
+    "profile_grade", "bore_grade", "cost_a", "cost_b", "yield_a", "yield_b", "change_points", "low_a", "low_b",
+    "meets_target_a", "meets_target_b",
+)  # fmt: skip
+
+
+class CompareError(InputError):
+    """A folder that is not a finished run (one line naming it)."""
+
+
+def _summary(folder: Path) -> dict:
+    path = folder / "summary.json"
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except OSError:
+        raise CompareError(f"{folder}: no summary.json; not a finished run folder (run the study first)") from None
+    except ValueError as error:
+        raise CompareError(f"{path}: damaged ({error}); run the study again") from None
+    if not isinstance(value, dict) or "cells" not in value:
+        raise CompareError(f"{path}: not a run's summary (no cells)")
+    return value
+
+
+def _verdict(summary: dict) -> str:
+    chosen = summary.get("recommended")
+    if not chosen:
+        return "no recommendation"
+    return (
+        f"IT{chosen['profile_grade']} profile, IT{chosen['bore_grade']} bores, cost {chosen['cost']:.2f}, "
+        f"yield {100 * chosen['yield']:.1f} % (lower bound {100 * chosen['yield_ci_low']:.1f} %)"
+    )
+
+
+def _settings(summary: dict) -> dict[str, object]:
+    """The study values a verdict depends on, flat, for the differences."""
+    flat: dict[str, object] = {f"limits.{k}": v for k, v in summary.get("limits", {}).items()}
+    tolerances = summary.get("tolerances", {})
+    for key in ("profile_grades", "bore_grades", "tooth_to_tooth", "sampling", "profile_distribution",
+                "bore_distribution"):  # fmt: skip
+        if key in tolerances:
+            flat[f"tolerances.{key}"] = tolerances[key]
+    flat["study.samples"] = summary.get("samples")
+    flat["study.seed"] = summary.get("seed")
+    return flat
+
+
+def compare(run_a: Path, run_b: Path) -> tuple[list[str], list[dict]]:
+    """The lines to print and the rows of every combination (:data:`COLUMNS`)."""
+    a, b = _summary(run_a), _summary(run_b)
+    lines = [f"A: {run_a} ({a.get('study')}): {_verdict(a)}", f"B: {run_b} ({b.get('study')}): {_verdict(b)}"]
+    for name, summary in (("A", a), ("B", b)):
+        if summary.get("overrides"):
+            lines.append(f"{name} what-if: " + ", ".join(f"--set {o}" for o in summary["overrides"]))
+    settings_a, settings_b = _settings(a), _settings(b)
+    for key in sorted(set(settings_a) | set(settings_b)):
+        if settings_a.get(key) != settings_b.get(key):
+            lines.append(f"changed {key}: {settings_a.get(key)} → {settings_b.get(key)}")
+    grades = [
+        (c["profile_grade"], c["bore_grade"]) if c else None for c in (a.get("recommended"), b.get("recommended"))
+    ]
+    if grades[0] == grades[1]:
+        lines.append("the recommended grades are the same" if grades[0] else "neither run has a recommendation")
+    else:
+        named = [f"IT{g[0]}/IT{g[1]}" if g else "none" for g in grades]
+        lines.append(f"the recommendation changed: {named[0]} → {named[1]}")
+    cells_a = {(c["profile_grade"], c["bore_grade"]): c for c in a["cells"]}
+    cells_b = {(c["profile_grade"], c["bore_grade"]): c for c in b["cells"]}
+    target_a = a.get("limits", {}).get("target_yield")
+    target_b = b.get("limits", {}).get("target_yield")
+    rows = []
+    for key in sorted(set(cells_a) | set(cells_b)):
+        ca, cb = cells_a.get(key), cells_b.get(key)
+        ya, yb = (c["yield"] if c else None for c in (ca, cb))
+        rows.append({
+            "profile_grade": key[0], "bore_grade": key[1],
+            "cost_a": ca["cost"] if ca else None, "cost_b": cb["cost"] if cb else None,
+            "yield_a": ya, "yield_b": yb,
+            "change_points": None if ya is None or yb is None else 100 * (yb - ya),
+            "low_a": ca["yield_ci_low"] if ca else None, "low_b": cb["yield_ci_low"] if cb else None,
+            "meets_target_a": None if ca is None else ca["yield_ci_low"] >= target_a,
+            "meets_target_b": None if cb is None else cb["yield_ci_low"] >= target_b,
+        })  # fmt: skip
+    return lines, rows
+
+
+def format_rows(rows: list[dict]) -> list[str]:
+    """The combinations as aligned text, yields in %, the change in percentage points."""
+
+    def pct(value) -> str:
+        return "–" if value is None else f"{100 * value:5.1f} %"
+
+    out = [f"{'grades':>9}  {'yield A':>8}  {'yield B':>8}  {'change':>9}  target met A/B"]
+    for r in rows:
+        change = "–" if r["change_points"] is None else f"{r['change_points']:+.1f} pt"
+        met = "/".join("–" if m is None else ("yes" if m else "no") for m in (r["meets_target_a"], r["meets_target_b"]))
+        out.append(
+            f"{'IT' + str(r['profile_grade']) + '/IT' + str(r['bore_grade']):>9}  {pct(r['yield_a']):>8}  "
+            f"{pct(r['yield_b']):>8}  {change:>9}  {met}"
+        )
+    return out
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    def write(temporary: Path) -> None:
+        with temporary.open("w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=list(COLUMNS), lineterminator="\n")
+            writer.writeheader()
+            writer.writerows({k: ("" if v is None else v) for k, v in r.items()} for r in rows)
+
+    atomic_write(path, write)
