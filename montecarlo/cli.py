@@ -85,7 +85,8 @@ output columns (the input's, then):
 
 RUN_KEYS = """\
 study file keys (TOML; units in the names; README "Studies" for the whole list):
-  [study]       name, title, seed, samples (per grade combination)
+  [study]       name, title, seed, samples (per grade combination), until_decided
+                (true: more samples where undecided), max_samples (its cap)
   [drive]       z1, module_mm, addendum_factor, pin_factor (or pin_circle_radius_mm,
                 eccentricity_mm, pin_radius_mm); output_pins, output_pin_diameter_mm,
                 bolt_circle_diameter_mm, bore_diameter_mm; profile_modification_mm
@@ -136,6 +137,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default reports/)")
     run.add_argument("--samples", type=_count, help="samples per grade combination (overrides the study)")
     run.add_argument("--seed", type=_seed, help="random seed (overrides the study)")
+    run.add_argument(
+        "--until-decided",
+        action="store_true",
+        help="adaptive: a combination whose yield interval straddles the target gets more samples (whole blocks of "
+        "its own stream) until it is decided or reaches --max-samples (the shipped studies do this by default)",
+    )
+    run.add_argument(
+        "--max-samples", type=_count, help="the cap per combination of an adaptive run (default 8 × samples)"
+    )
     run.add_argument(
         "--set",
         dest="overrides",
@@ -280,6 +290,8 @@ def _run(args: argparse.Namespace) -> int:
     studies = [load_study(path, args.overrides) for path in _study_files(args.studies)]
     if args.samples is not None:
         studies = [study.with_samples(args.samples) for study in studies]
+    if args.until_decided or args.max_samples is not None:
+        studies = [study.adaptive(args.max_samples) for study in studies]
     names = [s.name for s in studies]
     if len(set(names)) != len(names):
         from .errors import StudyError

@@ -19,7 +19,7 @@ from montecarlo.mc.sampling import Distribution
 from montecarlo.model.kinematics import solve
 from montecarlo.model.tolerances import bore_zone, profile_zone
 from montecarlo.paper.reproduce import paper_surface, table1_drive
-from studies import write_study
+from studies import SMALL, write_study
 
 # --------------------------------------------------------------------------- fits
 
@@ -347,3 +347,20 @@ def test_an_undecided_study_says_how_many_samples_would_decide_it(small):
     chosen, reason = recommend(small, cells)
     assert chosen is None and "3,000 samples" in reason and "IT8/IT7 is undecided" in reason
     assert [b["profile_grade"] for b in borderline(small, cells, None)] == [8]
+
+
+@pytest.mark.parametrize(("share", "silent"), [(0.0, "tooth-to-tooth part"), (1.0, "common profile part")])
+def test_sobol_shares_follow_the_features_that_vary(tmp_path, share, silent):
+    # Issue 17: which tolerance to pay for. With tooth_to_tooth = 0 every tooth has the
+    # disc's common error (the tooth-to-tooth part does not vary); with 1 none is common.
+    from montecarlo.analysis.contributions import sobol_contributions
+    from montecarlo.io.study import load_study
+    from montecarlo.mc.chunks import fast_solver
+
+    study = load_study(write_study(tmp_path, SMALL.replace("tooth_to_tooth = 0.3", f"tooth_to_tooth = {share}")))
+    result = sobol_contributions(study, 6, 7, fast_solver(study), base=512)
+    lost_motion = result["metrics"]["lost_motion_arcmin"]
+    assert abs(lost_motion[silent]["total"]) < 0.02 and abs(lost_motion[silent]["first"]) < 0.05
+    loud = "common profile part" if silent != "common profile part" else "tooth-to-tooth part"
+    assert lost_motion[loud]["total"] + lost_motion["bores"]["total"] > 0.9  # the rest is theirs
+    assert result["evaluations"] == 512 * (3 + 2)

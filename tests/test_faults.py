@@ -16,6 +16,7 @@ from montecarlo.cli import main
 from montecarlo.io.study import load_study
 from montecarlo.mc import audit
 from montecarlo.run import runner
+from studies import SMALL as SMALL_TEXT
 from studies import write_study
 
 SAMPLES = ["--samples", "1000", "--chunk-samples", "500", "--quiet"]  # 2 combinations × 2 chunks
@@ -245,3 +246,25 @@ def test_a_file_named_for_a_distribution_the_study_does_not_use_is_not_read(tmp_
     study = write_study(tmp_path, text)
     _run(study, tmp_path / "out")
     assert not (tmp_path / "out" / "small" / "inputs").exists()
+
+
+def test_an_adaptive_run_interrupted_in_a_later_round_resumes_to_the_same_numbers(tmp_path, monkeypatch):
+    text = SMALL_TEXT.replace("samples = 600", "samples = 500").replace("target_yield = 0.5", "target_yield = 0.78")
+    study = write_study(tmp_path, text)
+    options = {"chunk_samples": 500, "report": None}
+    adaptive = load_study(study).adaptive(1500)
+    clean = runner.run_study(adaptive, tmp_path / "clean", **options).summary
+    real, calls = runner.write_samples, {"n": 0}
+
+    def once(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:  # the two base chunks are stored; the first of the later round is not
+            raise Interrupted
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "write_samples", once)
+    with pytest.raises(Interrupted):
+        runner.run_study(adaptive, tmp_path / "out", **options)
+    monkeypatch.setattr(runner, "write_samples", real)
+    resumed = runner.run_study(adaptive, tmp_path / "out", **options).summary
+    assert resumed["cells"] == clean["cells"] and resumed["recommended"] == clean["recommended"]

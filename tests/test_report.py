@@ -13,7 +13,15 @@ from studies import SMALL, write_study
 
 HOSTILE = '<script>alert(1)</script> & "co"'
 SECTIONS = (
-    "recommendation", "drive", "yield", "distributions", "curves", "regression", "methods", "glossary", "provenance"
+    "recommendation",
+    "drive",
+    "yield",
+    "distributions",
+    "curves",
+    "regression",
+    "methods",
+    "glossary",
+    "provenance",
 )
 
 
@@ -163,3 +171,16 @@ def test_the_report_fits_the_screen_in_a_real_browser(run, tmp_path, width):
 def test_the_pdf_keeps_every_word_within_its_margins(run):
     # The page's margins are 14 mm left and right (@page in templates/report.html).
     assert not browser.words_outside_margins(run / "report.pdf", (14.0, 14.0))
+
+
+def test_the_shipped_example_rebuilds_with_montecarlo_report(tmp_path):
+    # Issue 17: `montecarlo report reports/example` failed (it needed files it did not ship).
+    import shutil as files
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "reports" / "example"
+    folder = tmp_path / "example"
+    files.copytree(example, folder)
+    (folder / "report.html").unlink()
+    assert main(["report", str(folder)]) == 0
+    assert "Recommendation" in (folder / "report.html").read_text(encoding="utf-8")

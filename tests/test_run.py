@@ -166,3 +166,37 @@ def test_running_a_complete_study_again_prints_its_stored_answer(tmp_path, capsy
     assert main(["run", str(study), "--out", str(out), "--samples", "200", "--quiet"]) == 2  # another version
     err = capsys.readouterr().err
     assert "--if-changed" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_undecided_combination_gets_more_samples_until_decided(tmp_path):
+    # Issue 17: at 500 samples IT6/IT7 of the small drive reads 77.6 % (73.7–81.0 %), which
+    # straddles a target of 78 %; IT8/IT7 (21 %) is clear of it from the start.
+    text = SMALL.replace("samples = 600", "samples = 500").replace("target_yield = 0.5", "target_yield = 0.78")
+    study = write_study(tmp_path, text)
+    out = tmp_path / "adaptive"
+    assert main(["run", str(study), "--out", str(out), "--until-decided", "--max-samples", "2000", "--quiet"]) == 0
+    summary = json.loads((out / "small" / "summary.json").read_text(encoding="utf-8"))
+    cells = {(c["profile_grade"], c["bore_grade"]): c for c in summary["cells"]}
+    assert cells[(8, 7)]["samples"] == 500  # decided at once: no more samples
+    grown = cells[(6, 7)]
+    assert grown["samples"] > 500 and (grown["decided"] or grown["samples"] == 2000)
+    assert json.loads((out / "small" / "provenance.json").read_text())["adaptive"]["rounds"] >= 1
+    # The samples a fixed run of that size draws: the same blocks of the same stream.
+    fixed = tmp_path / "fixed"
+    assert main(["run", str(study), "--out", str(fixed), "--samples", str(grown["samples"]), "--quiet"]) == 0
+
+    def rows(folder):
+        frame = pd.read_parquet(folder / "small" / "samples.parquet")
+        frame = frame[frame["profile_grade"] == 6].sort_values("sample").reset_index(drop=True)
+        return frame[["sample", "fluctuation_percent", "lost_motion_arcmin", "passed"]]
+
+    # The audits differ (their random share is drawn over every sample of the run), and an
+    # audited sample takes the exact figures: equal to ~1e-8.
+    pd.testing.assert_frame_equal(rows(out), rows(fixed), check_exact=False, rtol=1e-6)
+
+
+def test_an_adaptive_study_needs_whole_blocks(tmp_path, capsys):
+    study = write_study(tmp_path)  # 600 samples: not whole blocks of 500
+    assert main(["run", str(study), "--out", str(tmp_path / "o"), "--until-decided", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "multiple of 500" in err and len(err.strip().splitlines()) == 1

@@ -1,5 +1,13 @@
-"""Which feature's tolerance the spread of a figure comes from: shares of its variance over a
-run (two-way ANOVA, statsmodels).
+"""Which tolerance to pay for: where the spread of each figure comes from.
+
+- :func:`sobol_contributions`: inside one grade combination, the variance of each figure
+  split over the features whose errors are drawn, the part of the profile zone common to
+  a disc, the tooth-to-tooth part, the bores (Sobol' indices of groups of inputs,
+  Saltelli's sampling and Jansen's estimators, SALib: docs/model.md §6.5, [16, 17]),
+  with bootstrap intervals.
+  First-order: the share a feature explains alone; total: with its interactions.
+- :func:`contributions`: across the grades of a run, the shares of the profile grade, the
+  bore grade and their interaction (two-way ANOVA, statsmodels).
 """
 
 from __future__ import annotations
@@ -35,4 +43,70 @@ def contributions(samples: pd.DataFrame, metric: str) -> dict | None:
         "samples": len(data),
         "left_out": int(len(samples) - len(data)),
         "shares": {names[k]: float(v / total) for k, v in ss.items()},
+    }
+
+
+SOBOL_BASE = 1024  # base samples of the Sobol' design: BASE × (groups + 2) evaluations
+SOBOL_GROUPS = ("common profile part", "tooth-to-tooth part", "bores")
+FLUCTUATION_CAP = 2.0  # fluctuation above this many times its limit enters the variance at it (∞ included)
+
+
+def sobol_contributions(study, profile_grade: int, bore_grade: int, solver, base: int = SOBOL_BASE) -> dict | None:
+    """Sobol' indices of the feature groups for one combination (docs/model.md §6.5).
+
+    The inputs are the uniform variates the run's sampling maps into each zone (one for
+    the part common to the disc, one per tooth, one per bore), mapped the same way, so the
+    figures are those of the run's distribution. Each figure's variance: fluctuation
+    (∞ taken as :data:`FLUCTUATION_CAP`), lost motion, and whether a drive fails a limit
+    (the variance of a yield). None where nothing varies.
+    """
+    from SALib.analyze import sobol as analyze
+    from SALib.sample import sobol as sample
+
+    drive = study.drive
+    z1, bores = drive.z1, drive.output.output_pins if drive.output is not None else 0
+    share = study.tooth_to_tooth
+    groups = [SOBOL_GROUPS[0], *[SOBOL_GROUPS[1]] * z1, *[SOBOL_GROUPS[2]] * bores]
+    problem = {"num_vars": len(groups), "names": [f"u{i}" for i in range(len(groups))],
+               "bounds": [[0.0, 1.0]] * len(groups), "groups": groups}  # fmt: skip
+    u = sample.sample(problem, base, calc_second_order=False, seed=study.seed)
+    u = np.clip(u, 0.0, np.nextafter(1.0, 0.0))  # quantiles take [0, 1)
+    pz, bz = study.zones(profile_grade, bore_grade)
+    profile = (
+        study.profile_modification
+        + (1.0 - share) * pz * study.profile_distribution.quantile(u[:, :1])
+        + share * pz * study.profile_distribution.quantile(u[:, 1 : 1 + z1])
+    )
+    bore = bz * study.bore_distribution.quantile(u[:, 1 + z1 :]) if bores else None
+    result = solver.solve(np.minimum(profile, solver.profile_limit), bore)
+    cap = FLUCTUATION_CAP * study.limits.fluctuation_percent
+    figures = {"fluctuation_percent": np.minimum(np.nan_to_num(result["fluctuation_percent"], nan=np.inf), cap)}
+    failing = ~(result["fluctuation_percent"] <= study.limits.fluctuation_percent)
+    if bores:
+        figures["lost_motion_arcmin"] = result["lost_motion_arcmin"]
+        failing |= ~(result["lost_motion_arcmin"] <= study.limits.lost_motion_arcmin)
+    figures["fails_a_limit"] = failing.astype(float)
+    names = list(dict.fromkeys(groups))  # SALib's order of the groups
+    out = {}
+    for name, y in figures.items():
+        if not np.all(np.isfinite(y)) or np.var(y) == 0:
+            out[name] = None
+            continue
+        indices = analyze.analyze(problem, y, calc_second_order=False, conf_level=0.95, seed=study.seed)
+        out[name] = {
+            group: {
+                "first": float(indices["S1"][k]), "first_conf": float(indices["S1_conf"][k]),
+                "total": float(indices["ST"][k]), "total_conf": float(indices["ST_conf"][k]),
+            }
+            for k, group in enumerate(names)
+        }  # fmt: skip
+    if all(v is None for v in out.values()):
+        return None
+    return {
+        "method": "Sobol' indices of feature groups: Saltelli's design, Jansen's estimators, 95 % bootstrap "
+        "intervals (SALib)",
+        "combination": [profile_grade, bore_grade],
+        "evaluations": len(u),
+        "groups": names,
+        "metrics": out,
     }

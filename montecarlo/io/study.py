@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import StudyError
-from ..mc.sampling import SAMPLING_METHODS, Distribution
+from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
 from ..mc.study import MAX_COST, MAX_SAMPLES, Limits, Study, default_cost, samples_problem
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
@@ -35,7 +35,7 @@ from .text import ENCODING, decimal
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 KEYS = {
-    "study": {"name", "title", "seed", "samples"},
+    "study": {"name", "title", "seed", "samples", "until_decided", "max_samples"},
     "drive": {
         "z1", "module_mm", "addendum_factor", "pin_factor", "pin_circle_radius_mm", "eccentricity_mm",
         "pin_radius_mm", "output_pins", "output_pin_diameter_mm", "bolt_circle_diameter_mm", "bore_diameter_mm",
@@ -217,9 +217,22 @@ def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
     sampling = tol.get("sampling", "random")
     if sampling not in SAMPLING_METHODS:
         raise reader.fail("tolerances.sampling", f"must be one of {', '.join(SAMPLING_METHODS)}, got {sampling!r}")
-    problem = samples_problem(sampling, samples)
+    until_decided = head.get("until_decided", False)
+    if not isinstance(until_decided, bool):
+        raise reader.fail("study.until_decided", f"must be true or false, got {until_decided!r}")
+    problem = samples_problem(sampling, samples, until_decided)
     if problem:
         raise reader.fail("study.samples", problem)
+    max_samples = None
+    if "max_samples" in head:
+        max_samples = reader.integer(head, "study", "max_samples")
+        if not until_decided:
+            raise reader.fail("study.max_samples", "is the cap of an adaptive run: set until_decided = true")
+        if not (samples <= max_samples <= MAX_SAMPLES and max_samples % BLOCK == 0):
+            raise reader.fail(
+                "study.max_samples",
+                f"must be a multiple of {BLOCK} between samples ({samples:,}) and {MAX_SAMPLES:,}, got {max_samples:,}",
+            )
 
     lim = data.get("limits", {})
     fluctuation = reader.number(lim, "limits", "fluctuation_percent", default=1.0)
@@ -242,7 +255,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
         profile_distribution=profile_distribution, bore_distribution=bore_distribution, tooth_to_tooth=share,
         limits=Limits(fluctuation, lost_motion, target, confidence), profile_cost=profile_cost, bore_cost=bore_cost,
-        sampling=sampling, overrides=tuple(overrides),
+        sampling=sampling, overrides=tuple(overrides), until_decided=until_decided, max_samples=max_samples,
     )  # fmt: skip
 
 

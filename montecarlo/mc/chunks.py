@@ -55,6 +55,18 @@ def plan(study: Study, chunk_samples: int = 5 * BLOCK) -> list[Chunk]:
     return chunks
 
 
+def extend(combination: tuple[int, int], have: int, want: int, chunk_samples: int = 5 * BLOCK) -> list[Chunk]:
+    """The chunks that take one combination from ``have`` to ``want`` samples (both whole
+    blocks): the next blocks of its own random stream, so an adaptive run draws the
+    samples a larger fixed run would."""
+    blocks_per_chunk = max(1, round(chunk_samples / BLOCK))
+    start, stop = have // BLOCK, want // BLOCK
+    return [
+        Chunk(*combination, first, min(blocks_per_chunk, stop - first), BLOCK * min(blocks_per_chunk, stop - first))
+        for first in range(start, stop, blocks_per_chunk)
+    ]
+
+
 def fast_solver(study: Study) -> FastSolver:
     """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
     bore = max(study.zones(pg, bg)[1] for pg in study.profile_grades for bg in study.bore_grades)

@@ -62,6 +62,8 @@ class Study:
     bore_cost: dict[int, float]
     sampling: str = "random"  # "random" (pseudo-random) or "sobol" (randomised quasi-Monte Carlo)
     overrides: tuple[str, ...] = ()  # what-if values over the file's ("section.key=value", montecarlo run --set)
+    until_decided: bool = False  # adaptive: undecided combinations get more samples, up to max_samples
+    max_samples: int | None = None  # the cap per combination (default ADAPTIVE_CAP × samples)
 
     @property
     def digest(self) -> str:
@@ -90,13 +92,36 @@ class Study:
 
     def with_samples(self, samples: int, option: str = "--samples") -> Study:
         """This study with ``samples`` per combination, checked as the file's value is."""
-        problem = samples_problem(self.sampling, samples)
+        problem = samples_problem(self.sampling, samples, self.until_decided)
         if problem:
             raise StudyError(f"{option}: {problem} ({self.path} samples with {self.sampling!r})")
         return self.replace(samples=samples)
 
+    @property
+    def sample_cap(self) -> int:
+        """The most samples a combination gets (its samples, unless the run is adaptive)."""
+        if not self.until_decided:
+            return self.samples
+        return self.max_samples if self.max_samples is not None else min(MAX_SAMPLES, ADAPTIVE_CAP * self.samples)
 
-def samples_problem(sampling: str, samples: int) -> str | None:
+    def adaptive(self, max_samples: int | None = None, option: str = "--until-decided") -> Study:
+        """This study run until decided (up to ``max_samples`` per combination)."""
+        problem = samples_problem(self.sampling, self.samples, True)
+        if problem:
+            raise StudyError(f"{option}: {problem} ({self.path})")
+        cap = max_samples if max_samples is not None else self.max_samples
+        if cap is not None and not (self.samples <= cap <= MAX_SAMPLES and cap % BLOCK == 0):
+            raise StudyError(
+                f"--max-samples: must be a multiple of {BLOCK} between the study's {self.samples:,} samples and "
+                f"{MAX_SAMPLES:,}, got {cap:,}"
+            )
+        return self.replace(until_decided=True, max_samples=cap)
+
+
+ADAPTIVE_CAP = 8  # an adaptive run's default cap: this many times the study's samples
+
+
+def samples_problem(sampling: str, samples: int, until_decided: bool = False) -> str | None:
     """Why ``samples`` per combination cannot be run with ``sampling``, or None."""
     if not 1 <= samples <= MAX_SAMPLES:
         return f"must be between 1 and {MAX_SAMPLES:,}, got {samples}"
@@ -104,5 +129,10 @@ def samples_problem(sampling: str, samples: int) -> str | None:
         return (
             f"sampling = 'sobol' needs at least {2 * BLOCK:,} samples (two scrambled blocks of {BLOCK}, "
             f"whose spread is the error estimate), got {samples:,}"
+        )
+    if until_decided and samples % BLOCK:
+        return (
+            f"until_decided adds whole blocks of {BLOCK} samples to a combination, so samples must be a multiple of "
+            f"{BLOCK}, got {samples:,}"
         )
     return None

@@ -134,3 +134,18 @@ def _replicate_interval(group: pd.DataFrame, alpha: float) -> dict:
         "yield_ci_low": max(0.0, mean - half),
         "yield_ci_high": min(1.0, mean + half),
     }
+
+
+def next_size(study: Study, samples: int, passed: int) -> int | None:
+    """An adaptive run's next size for a combination with ``passed`` of ``samples``
+    passing: None where its yield interval is clear of the target or the cap is reached;
+    else about what would decide it (with a fifth more), at least twice as many, at most
+    :attr:`Study.sample_cap`, in whole blocks."""
+    target, alpha = study.limits.target_yield, 1.0 - study.limits.confidence
+    low, high = proportion_confint(passed, samples, alpha=alpha, method="wilson")
+    cap = study.sample_cap
+    if low >= target or high < target or samples >= cap:
+        return None
+    wanted = samples_to_decide(passed / samples, samples, target, study.limits.confidence) or cap
+    size = max(2 * samples, math.ceil(1.2 * wanted))
+    return min(cap, BLOCK * math.ceil(size / BLOCK))

@@ -146,8 +146,8 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         finite = shown[np.isfinite(shown)]
         if finite.size == 0:
             continue
-        fig = Figure(figsize=(6.4, 3.6))
-        ax = fig.add_subplot()
+        fig = Figure(figsize=(6.4, 4.8))
+        ax = fig.add_axes((0.11, 0.38, 0.86, 0.54))  # room below for the legend
         # The shown combinations' own range (not the whole run's); a sample beyond it is
         # counted in the note rather than piled into the last bin.
         top = max(float(np.quantile(finite, 0.995)), limit or 0.0) * 1.08
@@ -171,7 +171,7 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         ax.set_xlabel(label)
         ax.set_ylabel("samples")
         ax.set_title(f"Distribution of {label.split(' [')[0]}")
-        ax.legend(fontsize=9)
+        ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
         alt = (
             f"Histogram of {label} for "
             + ", ".join(f"IT{p}/IT{b}" for p, b in combos)
@@ -238,4 +238,41 @@ def residuals(summary: dict) -> Markup | None:
     ax.set_ylabel("exact − fitted [µrad]")
     ax.set_title("Residuals of the Δφ surface")
     ax.legend(fontsize=9)
+    return _svg(fig)
+
+
+SOBOL_LABELS = {
+    "fluctuation_percent": "fluctuation",
+    "lost_motion_arcmin": "lost motion",
+    "fails_a_limit": "failing a limit",
+}
+
+
+def contributions_chart(summary: dict) -> Markup | None:
+    """Total Sobol' index of each feature group for each figure, with its 95 % interval."""
+    sobol = summary.get("analysis", {}).get("sobol")
+    if not sobol:
+        return None
+    Figure = _pyplot()
+    metrics = [m for m, v in sobol["metrics"].items() if v]
+    groups = sobol["groups"]
+    fig = Figure(figsize=(6.4, 1.0 + 0.45 * len(metrics) * len(groups)))
+    ax = fig.add_subplot()
+    rows, labels = [], []
+    for m in metrics:
+        for g in groups:
+            rows.append(sobol["metrics"][m][g])
+            labels.append(f"{SOBOL_LABELS.get(m, m)}: {g}")
+    y = np.arange(len(rows))[::-1]
+    total = np.array([r["total"] for r in rows])
+    conf = np.array([r["total_conf"] for r in rows])
+    first = np.array([r["first"] for r in rows])
+    ax.barh(y, np.clip(total, 0, None), xerr=conf, color="#90a4ae", label="total (with interactions)")
+    ax.plot(np.clip(first, 0, None), y, "o", color=FOCUS_COLOUR, label="alone (first order)")
+    ax.set_yticks(y, labels)
+    ax.set_xlim(0.0, 1.1)  # shares; an estimate past 1 is noise, its interval shows how much
+    ax.set_xlabel("share of the figure's variance [-]")
+    ax.set_title(f"Where the spread comes from, IT{sobol['combination'][0]}/IT{sobol['combination'][1]}")
+    ax.legend(fontsize=9, loc="lower right")
+    fig.tight_layout()
     return _svg(fig)

@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..errors import InputError
 from ..io.files import atomic_write, write_text
-from .figures import cost_yield, curves, distributions, heatmap, residuals
+from .figures import contributions_chart, cost_yield, curves, distributions, heatmap, residuals
 from .format import micrometres, num, pct, ppm, relative_percent
 
 log = logging.getLogger("montecarlo")
@@ -149,6 +149,7 @@ def context(folder: Path) -> dict:
             "distributions": distributions(summary, samples),
             "curves": curves(folder),
             "residuals": residuals(summary),
+            "contributions": contributions_chart(summary),
         },
         "appendix": appendix,
     }

@@ -92,6 +92,7 @@ def inputs_digest(study: Study, solver: str = "fast") -> str:
         "distributions": [asdict(study.profile_distribution), asdict(study.bore_distribution)],  # fractions too
         "seed": study.seed,
         "samples": study.samples,
+        "adaptive": [study.until_decided, study.sample_cap],
         "solver": solver,
         "fast_path": [kernels.LEVELS, kernels.BLOCK_STEPS, kernels.MARGIN, kernels.ROOT_STEPS,
                       FastSolver.ANGLES_PER_PITCH, FastSolver.exact_angles_per_pitch],

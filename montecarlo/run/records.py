@@ -135,6 +135,8 @@ def summary(
         "title": study.title,
         "seed": study.seed,
         "samples": study.samples,
+        "until_decided": study.until_decided,
+        "max_samples": study.sample_cap,
         "overrides": list(study.overrides),
         "units": UNITS,
         "drive": json_safe(drive_record(study)),

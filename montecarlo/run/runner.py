@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..analysis.contributions import sobol_contributions
 from ..analysis.decisions import recommend
 from ..analysis.overview import analyse_run
 from ..analysis.worst import ratio_curves, worst_case_search
@@ -38,9 +39,9 @@ from ..errors import RunRefused
 from ..io.files import atomic_write, write_text
 from ..io.parquet import CHECKPOINT_KEY, write_parquet, write_samples
 from ..mc import audit
-from ..mc.chunks import ERRORS, METRICS, Chunk, plan
+from ..mc.chunks import ERRORS, METRICS, Chunk, extend, plan
 from ..mc.study import Study
-from ..mc.yields import passes, summarise
+from ..mc.yields import next_size, passes, summarise
 from . import executors
 from .checkpoints import checkpoint_ok, inputs_digest, prepare_checkpoints
 from .lock import Lock
@@ -191,10 +192,14 @@ def run_study(
             tick(chunk)
 
         compute(todo, finished)
+        rounds = _until_decided(study, checkpoints, chunks, chunk_samples, digest, compute, finished, say)
+        total = sum(c.samples for c in chunks)
         chunks_done = time.time()
 
         ordered = sorted(chunks, key=lambda c: (c.profile_grade, c.bore_grade, c.first))
-        _every_sample_once(study, _read(checkpoints, ordered, ["profile_grade", "bore_grade", "sample"]), checkpoints)
+        _every_sample_once(
+            study, _read(checkpoints, ordered, ["profile_grade", "bore_grade", "sample"]), checkpoints, ordered
+        )
         if exact:
             audited, fixes = {"solver": "exact", "samples": 0}, None
         else:
@@ -221,6 +226,7 @@ def run_study(
             "study_file": str(study.path),
             "study_sha256": study.digest,
             "overrides": list(study.overrides),
+            "adaptive": {"until_decided": study.until_decided, "cap": study.sample_cap, "rounds": rounds},
             "inputs": digest,
             "seed": study.seed,
             "samples_per_combination": study.samples,
@@ -262,6 +268,8 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
         if metric in search:
             search[metric]["monte_carlo_max"] = focus.get(f"{metric}_max")
     decisions["worst_case"] = search
+    say(f"{study.name}: which tolerance the spread comes from (Sobol' indices, IT{pg}/IT{bg})")
+    decisions["sobol"] = sobol_contributions(study, pg, bg, executors.solver_of(study))
     return decisions
 
 
@@ -336,16 +344,45 @@ def _audit(
     return compared
 
 
-def _every_sample_once(study: Study, samples: pd.DataFrame, checkpoints: Path) -> None:
-    """Every combination holds samples ``0 .. samples − 1``, each once."""
-    expected = np.arange(study.samples)
+def _until_decided(study, checkpoints, chunks, chunk_samples, digest, compute, finished, say) -> int:
+    """An adaptive run's further rounds (``until_decided``): every combination whose yield
+    interval straddles the target gets the next blocks of its own stream, until each is
+    decided or has :attr:`Study.sample_cap` samples. Decided on the fast path's verdicts,
+    from the checkpoints, so a resumed run takes the same rounds. ``chunks`` grows in
+    place; returns the number of rounds."""
+    rounds = 0
+    while study.until_decided:
+        passed = _read(checkpoints, chunks, ["profile_grade", "bore_grade", "passed"])
+        counts = passed.groupby(["profile_grade", "bore_grade"])["passed"].agg(["size", "sum"])
+        extra, grown = [], []
+        for (pg, bg), row in counts.iterrows():
+            size = next_size(study, int(row["size"]), int(row["sum"]))
+            if size is not None:
+                extra += extend((int(pg), int(bg)), int(row["size"]), size, chunk_samples)
+                grown.append(f"IT{pg}/IT{bg} {int(row['size']):,} → {size:,}")
+        if not extra:
+            return rounds
+        rounds += 1
+        say(f"{study.name}: undecided against the target, more samples (round {rounds}): {', '.join(grown)}")
+        chunks += extra
+        todo = [c for c in extra if not checkpoint_ok(checkpoints / f"{c.key}.parquet", digest, c, say)]
+        compute(todo, finished)
+    return rounds
+
+
+def _every_sample_once(study: Study, samples: pd.DataFrame, checkpoints: Path, chunks: list[Chunk]) -> None:
+    """Every combination holds samples ``0 .. n − 1``, each once, ``n`` its chunks' samples."""
+    sizes: dict[tuple[int, int], int] = {}
+    for c in chunks:
+        sizes[(c.profile_grade, c.bore_grade)] = sizes.get((c.profile_grade, c.bore_grade), 0) + c.samples
     for (pg, bg), group in samples.groupby(["profile_grade", "bore_grade"], sort=True):
         ids = np.sort(group["sample"].to_numpy())
-        if not np.array_equal(ids, expected):
+        n = sizes.get((int(pg), int(bg)), study.samples)
+        if not np.array_equal(ids, np.arange(n)):
             twice = int(np.count_nonzero(np.diff(ids) == 0))
             raise RunRefused(
                 f"{checkpoints}: IT{pg}/IT{bg} holds {ids.size} samples ({twice} twice), not samples 0 to "
-                f"{study.samples - 1} once each; run with --force to compute the run afresh"
+                f"{n - 1} once each; run with --force to compute the run afresh"
             )
 
 
