@@ -470,6 +470,14 @@ def _print_yield(answer) -> None:
         if answer.coarser_value is not None:
             line += f"; IT{answer.grade + 1}: {answer.coarser_value:.1%}"
         print(line)
+        samples = answer.details.get("samples")
+        target = answer.details.get("target_yield")
+        if answer.coarser_value is not None and target is not None and answer.coarser_value >= target - 0.05:
+            print(
+                f"  IT{answer.grade + 1} misses the target narrowly on these {samples or 'few'} samples: near the "
+                "target the answer depends on the samples drawn; a run of the study decides it with its own interval "
+                "(its report), or give --samples more here"
+            )
     check = answer.details.get("exact_check")
     if check:
         gaps = ", ".join(f"{k} {v:.2g}" for k, v in check["largest_relative_difference"].items())

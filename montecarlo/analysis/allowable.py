@@ -295,5 +295,5 @@ def allowable_for_yield(
         allowable_mm=allowable,
         **grading,
         method=f"bisection on the fast solver with {samples} common random samples, exact solver check",
-        details={"samples": samples, "exact_check": confirmation},
+        details={"samples": samples, "exact_check": confirmation, "target_yield": study.limits.target_yield},
     )

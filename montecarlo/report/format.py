@@ -48,3 +48,12 @@ def ppm(value) -> str:
     if value == 0:
         return "none of the samples"
     return f"{value:,.0f} ppm"
+
+
+def fixed(value, decimals: int = 2) -> str:
+    """A fixed number of decimals (one format for a whole column); ∞ and missing as words."""
+    if value is None or value == "inf" or (isinstance(value, float) and math.isinf(value)):
+        return "–" if value is None else "∞"
+    if isinstance(value, float) and math.isnan(value):
+        return "–"
+    return f"{float(value):,.{decimals}f}"

@@ -21,7 +21,7 @@ import pandas as pd
 from ..errors import InputError
 from ..io.files import atomic_write, write_text
 from .figures import contributions_chart, cost_yield, curves, distributions, heatmap, residuals
-from .format import micrometres, num, pct, ppm, relative_percent
+from .format import fixed, micrometres, num, pct, ppm, relative_percent
 
 log = logging.getLogger("montecarlo")
 
@@ -44,6 +44,7 @@ def _environment() -> jinja2.Environment:
     env.filters["pct"] = pct
     env.filters["relpct"] = relative_percent
     env.filters["ppm"] = ppm
+    env.filters["fixed"] = fixed
     env.filters["um"] = lambda mm: "–" if mm is None else micrometres(mm)
     return env
 
