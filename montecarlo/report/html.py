@@ -35,7 +35,7 @@ def _template(name: str) -> str:
     try:
         return resources.files("montecarlo.templates").joinpath(name).read_text(encoding="utf-8")
     except ModuleNotFoundError:  # running from a source tree, where templates/ sits beside the package
-        return (Path(__file__).resolve().parent.parent / "templates" / name).read_text(encoding="utf-8")
+        return (Path(__file__).resolve().parents[2] / "templates" / name).read_text(encoding="utf-8")
 
 
 def _environment() -> jinja2.Environment:
