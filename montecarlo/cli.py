@@ -347,9 +347,9 @@ def _compare(args: argparse.Namespace) -> int:
 
     target = output_path(args.output, [args.run_a / "summary.json", args.run_b / "summary.json"])
     lines, rows = compare(args.run_a, args.run_b)
+    write_rows(target, rows)  # first: a reader who stops reading loses nothing
     for line in [*lines, *format_rows(rows)]:
         print(line)
-    write_rows(target, rows)
     print(f"{len(rows)} combinations -> {target}")
     return EXIT_OK
 
@@ -552,6 +552,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("montecarlo: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader stopped reading (| head): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except Exception as error:
         return _say_error(error)
 

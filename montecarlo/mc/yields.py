@@ -136,13 +136,19 @@ def _replicate_interval(group: pd.DataFrame, alpha: float) -> dict:
     }
 
 
-def next_size(study: Study, samples: int, passed: int) -> int | None:
-    """An adaptive run's next size for a combination with ``passed`` of ``samples``
-    passing: None where its yield interval is clear of the target or the cap is reached;
-    else about what would decide it (with a fifth more), at least twice as many, at most
-    :attr:`Study.sample_cap`, in whole blocks."""
+def next_size(study: Study, group: pd.DataFrame) -> int | None:
+    """An adaptive run's next size for a combination, from its samples so far (``sample``
+    and ``passed`` columns): None where its yield interval, the one its cell reports
+    (Wilson, or the replicates' with Sobol' sampling), is clear of the target or the cap
+    is reached; else about what would decide it (with a fifth more), at least twice as
+    many, at most :attr:`Study.sample_cap`, in whole blocks."""
     target, alpha = study.limits.target_yield, 1.0 - study.limits.confidence
-    low, high = proportion_confint(passed, samples, alpha=alpha, method="wilson")
+    samples, passed = len(group), int(group["passed"].sum())
+    if study.sampling == "sobol":
+        bounds = _replicate_interval(group, alpha)
+        low, high = bounds["yield_ci_low"], bounds["yield_ci_high"]
+    else:
+        low, high = proportion_confint(passed, samples, alpha=alpha, method="wilson")
     cap = study.sample_cap
     if low >= target or high < target or samples >= cap:
         return None

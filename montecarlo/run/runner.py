@@ -164,7 +164,6 @@ def run_study(
             # A chunk is done once this exists; it names its run and itself.
             write_samples(checkpoints / f"{chunk.key}.parquet", frame, {"inputs": digest, "chunk": chunk.key})
 
-        total = sum(c.samples for c in chunks)
         done = sum(c.samples for c in chunks if c not in todo)
         clock = time.time()
         computed = 0
@@ -176,6 +175,7 @@ def run_study(
             done += chunk.samples
             computed += chunk.samples
             rate = computed / max(time.time() - clock, 1e-9)
+            total = sum(c.samples for c in chunks)  # an adaptive run's later rounds add chunks
             eta = (total - done) / rate if rate > 0 else float("inf")
             cell = [c for c in chunks if (c.profile_grade, c.bore_grade) == (chunk.profile_grade, chunk.bore_grade)]
             cell_done = sum(c.samples for c in cell if c.key in finished_keys)
@@ -193,7 +193,6 @@ def run_study(
 
         compute(todo, finished)
         rounds = _until_decided(study, checkpoints, chunks, chunk_samples, digest, compute, finished, say)
-        total = sum(c.samples for c in chunks)
         chunks_done = time.time()
 
         ordered = sorted(chunks, key=lambda c: (c.profile_grade, c.bore_grade, c.first))
@@ -352,14 +351,13 @@ def _until_decided(study, checkpoints, chunks, chunk_samples, digest, compute, f
     place; returns the number of rounds."""
     rounds = 0
     while study.until_decided:
-        passed = _read(checkpoints, chunks, ["profile_grade", "bore_grade", "passed"])
-        counts = passed.groupby(["profile_grade", "bore_grade"])["passed"].agg(["size", "sum"])
+        passed = _read(checkpoints, chunks, ["profile_grade", "bore_grade", "sample", "passed"])
         extra, grown = [], []
-        for (pg, bg), row in counts.iterrows():
-            size = next_size(study, int(row["size"]), int(row["sum"]))
+        for (pg, bg), group in passed.groupby(["profile_grade", "bore_grade"], sort=True):
+            size = next_size(study, group)
             if size is not None:
-                extra += extend((int(pg), int(bg)), int(row["size"]), size, chunk_samples)
-                grown.append(f"IT{pg}/IT{bg} {int(row['size']):,} → {size:,}")
+                extra += extend((int(pg), int(bg)), len(group), size, chunk_samples)
+                grown.append(f"IT{pg}/IT{bg} {len(group):,} → {size:,}")
         if not extra:
             return rounds
         rounds += 1
