@@ -287,9 +287,7 @@ def _run(args: argparse.Namespace) -> int:
         check_address(args.scheduler)
         require_dask()
     # Every study is read and checked before any is run: a typo stops the batch at once.
-    studies = [load_study(path, args.overrides) for path in _study_files(args.studies)]
-    if args.samples is not None:
-        studies = [study.with_samples(args.samples) for study in studies]
+    studies = [load_study(path, args.overrides, args.samples) for path in _study_files(args.studies)]
     if args.until_decided or args.max_samples is not None:
         studies = [study.adaptive(args.max_samples) for study in studies]
     names = [s.name for s in studies]
@@ -314,28 +312,12 @@ def _run(args: argparse.Namespace) -> int:
                 chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
                 solver=args.solver,
             )  # fmt: skip
+            missed += _say_answer(study, result)
         except Exception as error:  # one study's failure does not stop the others
             if len(studies) == 1:
                 raise
             failed = max(failed, _say_error(error))
             continue
-        chosen = result.summary.get("recommended")
-        if chosen:
-            print(
-                f"{study.name}: IT{chosen['profile_grade']} profile, IT{chosen['bore_grade']} bores, cost "
-                f"{chosen['cost']:.2f}, yield {100 * chosen['yield']:.1f} % (lower bound "
-                f"{100 * chosen['yield_ci_low']:.1f} %) -> {result.folder / 'report.html'}"
-            )
-            for c in result.summary.get("borderline", [])[:1]:  # the cheapest open question
-                low, high = 100 * c["yield_ci_low"], 100 * c["yield_ci_high"]
-                print(
-                    f"{study.name}: borderline: IT{c['profile_grade']}/IT{c['bore_grade']} (cost {c['cost']:.2f}, "
-                    f"yield {100 * c['yield']:.1f} %, interval {low:.1f}–{high:.1f} %) may also meet the target; "
-                    f"about {c['samples_to_decide']:,} samples per combination would decide"
-                )
-        else:
-            missed += 1
-            print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
     if args.out.is_dir():
         write_index(args.out)
     return max(failed, 1 if (missed and args.strict) else EXIT_OK)
@@ -352,6 +334,29 @@ def _compare(args: argparse.Namespace) -> int:
         print(line)
     print(f"{len(rows)} combinations -> {target}")
     return EXIT_OK
+
+
+def _say_answer(study, result) -> int:
+    """The one line of a study's answer (and its cheapest open question); 1 without a
+    recommendation."""
+    chosen = result.summary.get("recommended")
+    if chosen:
+        print(
+            f"{study.name}: IT{chosen['profile_grade']} profile, IT{chosen['bore_grade']} bores, cost "
+            f"{chosen['cost']:.2f}, yield {100 * chosen['yield']:.1f} % (lower bound "
+            f"{100 * chosen['yield_ci_low']:.1f} %) -> {result.folder / 'report.html'}"
+        )
+        for c in result.summary.get("borderline", [])[:1]:  # the cheapest open question
+            low, high = 100 * c["yield_ci_low"], 100 * c["yield_ci_high"]
+            print(
+                f"{study.name}: borderline: IT{c['profile_grade']}/IT{c['bore_grade']} (cost {c['cost']:.2f}, "
+                f"yield {100 * c['yield']:.1f} %, interval {low:.1f}–{high:.1f} %) may also meet the target; "
+                + (f"about {c['samples_to_decide']:,}" if c.get("samples_to_decide") else "many more")
+                + " samples per combination would decide"
+            )
+        return 0
+    print(f"{study.name}: no recommendation: {result.summary.get('reason')} -> {result.folder / 'report.html'}")
+    return 1
 
 
 def _report(args: argparse.Namespace) -> int:

@@ -323,15 +323,27 @@ def test_capability_counts_ppm_beyond_the_limit_and_the_percentile_ppk():
     assert figures["ppk"] == pytest.approx(0.8 / (2 * 0.99865 - 1.0), rel=1e-3)
     stops = capability(np.array([0.1, 0.2, np.inf]), 1.0)  # a drive that stops reads ∞
     assert stops["ppk"] == 0.0 and stops["beyond_ppm"] == pytest.approx(1e6 / 3)
+    unsolved = capability(np.array([0.5, 0.5, np.nan, np.nan]), 1.0)  # fails, as in the yield
+    assert unsolved["beyond_ppm"] == pytest.approx(0.5e6) and unsolved["ppk"] == 0.0
 
 
 def test_samples_to_decide_follow_the_binomial_error():
+    from statsmodels.stats.proportion import proportion_confint
+
     from montecarlo.mc.yields import samples_to_decide
 
-    # p = 0.92 against a target of 0.90 at 95 %: z² p(1 − p)/(p − target)² = 706.7
-    assert samples_to_decide(0.92, 500, 0.90, 0.95) == 707
+    # The fewest samples whose Wilson interval at the yield seen clears the target.
+    n = samples_to_decide(0.92, 500, 0.90, 0.95)
+    assert proportion_confint(0.92 * n, n, alpha=0.05, method="wilson")[0] >= 0.90
+    assert proportion_confint(0.92 * (n - 1), n - 1, alpha=0.05, method="wilson")[0] < 0.90
+    assert 600 < n < 900  # the normal approximation's z² p(1 − p)/(p − target)² is 707
     assert samples_to_decide(0.90, 500, 0.90, 0.95) is None
-    assert samples_to_decide(0.5, 5000, 0.9, 0.95) == 5000  # decided already: no fewer than seen
+    assert samples_to_decide(0.5, 5000, 0.9, 0.95) == 5000  # decided already
+    # Near a yield of 1 Wilson's interval is wider than the normal one: 500 of 500 passing
+    # do not decide a target of 99.5 %, and the answer must be more than 500 (review).
+    assert samples_to_decide(1.0, 500, 0.995, 0.95) > 700
+    # Sobol' replicates: the half-width shrinks like 1/sqrt(n).
+    assert samples_to_decide(0.92, 1000, 0.90, 0.95, half_width=0.04) == 4000
 
 
 def test_an_undecided_study_says_how_many_samples_would_decide_it(small):
@@ -364,3 +376,30 @@ def test_sobol_shares_follow_the_features_that_vary(tmp_path, share, silent):
     loud = "common profile part" if silent != "common profile part" else "tooth-to-tooth part"
     assert lost_motion[loud]["total"] + lost_motion["bores"]["total"] > 0.9  # the rest is theirs
     assert result["evaluations"] == 512 * (3 + 2)
+
+
+def test_a_sobol_cell_whose_replicates_all_pass_keeps_a_binomial_interval():
+    # Review: every block passing gave a replicate spread of 0 and an interval [1, 1].
+    import pandas as pd
+
+    from montecarlo.mc.yields import _replicate_interval
+
+    group = pd.DataFrame({"sample": np.arange(1000), "passed": np.ones(1000, bool)})
+    interval = _replicate_interval(group, 0.05)
+    assert interval["yield_ci_high"] == 1.0 and 0.99 < interval["yield_ci_low"] < 0.997  # Wilson: 99.62 %
+
+
+def test_the_answer_line_survives_a_borderline_cell_that_no_sample_count_decides(capsys):
+    # Review: a borderline yield equal to its target has no samples_to_decide (None); the
+    # answer line formatted it and crashed after the run was written.
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from montecarlo.cli import _say_answer
+
+    chosen = {"profile_grade": 7, "bore_grade": 7, "cost": 4.0, "yield": 0.95, "yield_ci_low": 0.93}
+    open_ = {"profile_grade": 7, "bore_grade": 8, "cost": 3.4, "yield": 0.9, "yield_ci_low": 0.87,
+             "yield_ci_high": 0.93, "samples_to_decide": None}  # fmt: skip
+    result = SimpleNamespace(summary={"recommended": chosen, "borderline": [open_]}, folder=Path("r"))
+    assert _say_answer(SimpleNamespace(name="s"), result) == 0
+    assert "many more samples" in capsys.readouterr().out

@@ -3,7 +3,8 @@
 - :func:`sobol_contributions`: inside one grade combination, the variance of each figure
   split over the features whose errors are drawn, the part of the profile zone common to
   a disc, the tooth-to-tooth part, the bores (Sobol' indices of groups of inputs,
-  Saltelli's sampling and Jansen's estimators, SALib: docs/model.md §6.5, [16, 17]),
+  Saltelli's sampling, Saltelli's first-order and Jansen's total-effect estimators, SALib:
+  docs/model.md §6.5, [16, 17]),
   with bootstrap intervals.
   First-order: the share a feature explains alone; total: with its interactions.
 - :func:`contributions`: across the grades of a run, the shares of the profile grade, the
@@ -103,8 +104,8 @@ def sobol_contributions(study, profile_grade: int, bore_grade: int, solver, base
     if all(v is None for v in out.values()):
         return None
     return {
-        "method": "Sobol' indices of feature groups: Saltelli's design, Jansen's estimators, 95 % bootstrap "
-        "intervals (SALib)",
+        "method": "Sobol' indices of feature groups: Saltelli's design, Saltelli's first-order and Jansen's "
+        "total-effect estimators, 95 % bootstrap intervals (SALib)",
         "combination": [profile_grade, bore_grade],
         "evaluations": len(u),
         "groups": names,

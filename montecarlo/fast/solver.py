@@ -18,7 +18,7 @@ say how the carriers are found, the switches solved and lost motion and backlash
 computed). Switches are solved with exact contacts, started from the tables.
 
 The fast path hands a sample to the exact solver (:func:`montecarlo.model.kinematics.solve`)
-when it cannot vouch for it (:data:`montecarlo.kernels.STATUS` lists why). Every run
+when it cannot vouch for it (:data:`montecarlo.fast.kernels.STATUS` lists why). Every run
 also re-solves a random subset exactly and records the largest difference
 (:mod:`montecarlo.mc.chunks`).
 """
@@ -240,7 +240,7 @@ class FastSolver:
     # ----------------------------------------------------------------- compiled form
 
     def _pack(self) -> kernels.Tables:
-        """Both directions' tables as one :class:`montecarlo.kernels.Tables` (lead negated)."""
+        """Both directions' tables as one :class:`montecarlo.fast.kernels.Tables` (lead negated)."""
         drive, limit = self.drive, self.profile_limit
         tables = [self.tables[+1], self.tables[-1]]
         count, n = self.grid.size, drive.ring_pins

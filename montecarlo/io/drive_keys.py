@@ -43,7 +43,7 @@ LOAD_KEYS = (
     "rated_torque_nm", "face_width_mm", "test_torque_nm", "contact_law", "contact_stiffness_n_per_mm",
     "youngs_modulus_mpa", "poisson_ratio",
 )  # fmt: skip
-"""The loaded drive's keys (docs/model.md §8): a case table's columns, a study's ``[load]``."""
+"""The loaded drive's keys (docs/model.md §8): the load columns of a case table (``montecarlo evaluate``)."""
 
 
 class DriveSource(Protocol):

@@ -57,8 +57,8 @@ class _Reader:
         self.overridden = overridden or {}
 
     def fail(self, key: str, message: str) -> StudyError:
-        if key in self.overridden:  # a what-if's value: name the option that gave it
-            return StudyError(f"--set {key}={self.overridden[key]}: {message} ({self.path})")
+        if key in self.overridden:  # a value from the command line: name the option that gave it
+            return StudyError(f"{self.overridden[key]}: {message} ({self.path})")
         return StudyError(f"{self.path}: {key}: {message}")
 
     def number(self, table: dict, section: str, key: str, *, positive: bool = True, default=None) -> float | None:
@@ -118,14 +118,18 @@ def parse_override(text: str) -> tuple[str, str, object]:
     try:
         value = tomllib.loads(f"value = {raw.strip()}")["value"]
     except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word: text (distribution=normal)
+        try:
+            value = float(raw)  # '.9', which TOML does not take
+        except ValueError:
+            value = raw.strip()  # a bare word: text (distribution=normal)
     return section, key, value
 
 
-def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
+def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | None = None) -> Study:
     """Read and validate a study file, with ``overrides`` (``section.key=value``, what-if
     values from ``montecarlo run --set``) in place of the file's values, each checked as
-    the file's would be and recorded in the study's identity.
+    the file's would be and recorded in the study's identity; ``samples`` (``--samples``)
+    in place of the file's, checked with them.
 
     Raises
     ------
@@ -134,8 +138,11 @@ def load_study(path: str | Path, overrides: Sequence[str] = ()) -> Study:
     """
     path = Path(path)
     changes = [parse_override(text) for text in overrides]
-    reader = _Reader(path, {f"{section}.{key}": text.partition("=")[2].strip()
-                            for (section, key, _), text in zip(changes, overrides, strict=True)})  # fmt: skip
+    labels = {f"{section}.{key}": f"--set {text}" for (section, key, _), text in zip(changes, overrides, strict=True)}
+    if samples is not None:
+        changes.append(("study", "samples", samples))
+        labels["study.samples"] = f"--samples {samples}"
+    reader = _Reader(path, labels)
     try:
         text = path.read_text(encoding=ENCODING)
     except (OSError, UnicodeDecodeError) as error:

@@ -95,6 +95,10 @@ class Study:
         problem = samples_problem(self.sampling, samples, self.until_decided)
         if problem:
             raise StudyError(f"{option}: {problem} ({self.path} samples with {self.sampling!r})")
+        if self.max_samples is not None and samples > self.max_samples:
+            raise StudyError(
+                f"{option}: {samples:,} is above the study's max_samples, {self.max_samples:,} ({self.path})"
+            )
         return self.replace(samples=samples)
 
     @property
@@ -111,8 +115,9 @@ class Study:
             raise StudyError(f"{option}: {problem} ({self.path})")
         cap = max_samples if max_samples is not None else self.max_samples
         if cap is not None and not (self.samples <= cap <= MAX_SAMPLES and cap % BLOCK == 0):
+            source = "--max-samples" if max_samples is not None else f"{self.path}: study.max_samples"
             raise StudyError(
-                f"--max-samples: must be a multiple of {BLOCK} between the study's {self.samples:,} samples and "
+                f"{source}: must be a multiple of {BLOCK} between the study's {self.samples:,} samples and "
                 f"{MAX_SAMPLES:,}, got {cap:,}"
             )
         return self.replace(until_decided=True, max_samples=cap)

@@ -39,9 +39,9 @@ def capability(values: np.ndarray, limit: float) -> dict:
     ``Ppk = (USL − X50)/(X99.865 − X50)`` (ISO 22514-2, percentile method: the figures are
     far from normal, a drive that stops reads ∞). Its upper quantile needs some thousand
     samples to be more than indicative."""
-    values = values[~np.isnan(values)]
     if values.size == 0:
         return {"beyond_ppm": None, "ppk": None}
+    values = np.where(np.isnan(values), np.inf, values)  # unsolved: fails every limit, as in the yield
     beyond = float(np.mean(values > limit)) * 1e6
     # Order statistics, not interpolated: an ∞ among them stays ∞ rather than NaN.
     median = float(np.quantile(values, 0.5, method="inverted_cdf"))
@@ -54,17 +54,37 @@ def capability(values: np.ndarray, limit: float) -> dict:
     return {"beyond_ppm": beyond, "ppk": float(ppk)}
 
 
-def samples_to_decide(p: float, n: int, target: float, confidence: float) -> int | None:
+def samples_to_decide(
+    p: float, n: int, target: float, confidence: float, half_width: float | None = None
+) -> int | None:
     """About how many samples would put the yield's interval clear of the target, at the
-    yield seen so far (normal approximation of the binomial); None where the yield seen
-    equals the target (no number of samples decides it)."""
-    from scipy.stats import norm
-
+    yield ``p`` seen on ``n``: the fewest whose Wilson interval at ``p`` excludes the
+    target (found by bisection), or, for Sobol' replicates, ``n`` times the squared ratio
+    of the interval's half-width ``half_width`` to the distance from the target. More
+    than ``n`` for an undecided cell; None where ``p`` equals the target (no number of
+    samples decides it)."""
     if p == target:
         return None
-    z = float(norm.ppf(1 - (1 - confidence) / 2))
-    variance = max(p * (1 - p), 1.0 / max(n, 1))  # a yield of 0 or 1 still has its binomial error
-    return max(n, math.ceil(z * z * variance / (p - target) ** 2))
+    if half_width is not None:  # the replicates' interval shrinks like 1/sqrt(n)
+        return max(n + 1, math.ceil(n * (half_width / abs(p - target)) ** 2))
+    alpha = 1.0 - confidence
+
+    def clear(m: int) -> bool:
+        low, high = proportion_confint(p * m, m, alpha=alpha, method="wilson")
+        return low >= target if p > target else high < target
+
+    if clear(n):
+        return n
+    high = 2 * max(n, 1)
+    while not clear(high):
+        high *= 2
+        if high > 10**12:
+            return None
+    low = n
+    while high - low > 1:
+        middle = (low + high) // 2
+        low, high = (low, middle) if clear(middle) else (middle, high)
+    return high
 
 
 def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
@@ -109,7 +129,8 @@ def summarise(study: Study, samples: pd.DataFrame) -> list[dict]:
         target = study.limits.target_yield
         cell["decided"] = bool(cell["yield_ci_low"] >= target or cell["yield_ci_high"] < target)
         if not cell["decided"]:
-            cell["samples_to_decide"] = samples_to_decide(cell["yield"], n, target, study.limits.confidence)
+            half = (cell["yield_ci_high"] - cell["yield_ci_low"]) / 2 if study.sampling == "sobol" else None
+            cell["samples_to_decide"] = samples_to_decide(cell["yield"], n, target, study.limits.confidence, half)
         cells.append(cell)
     return cells
 
@@ -128,11 +149,14 @@ def _replicate_interval(group: pd.DataFrame, alpha: float) -> dict:
     mean = float(passed.mean())
     se = float(estimates.std(ddof=1) / math.sqrt(r)) if r > 1 else math.inf
     half = float(t.ppf(1 - alpha / 2, r - 1)) * se if r > 1 else math.inf
+    low, high = max(0.0, mean - half), min(1.0, mean + half)
+    if se == 0.0:  # every replicate alike (all pass, say): no spread to measure, Wilson's bound instead
+        low, high = proportion_confint(int(passed.sum()), passed.size, alpha=alpha, method="wilson")
     return {
         "replicates": int(r),
         "yield_qmc_se": se,
-        "yield_ci_low": max(0.0, mean - half),
-        "yield_ci_high": min(1.0, mean + half),
+        "yield_ci_low": float(low),
+        "yield_ci_high": float(high),
     }
 
 
@@ -144,14 +168,16 @@ def next_size(study: Study, group: pd.DataFrame) -> int | None:
     many, at most :attr:`Study.sample_cap`, in whole blocks."""
     target, alpha = study.limits.target_yield, 1.0 - study.limits.confidence
     samples, passed = len(group), int(group["passed"].sum())
+    half = None
     if study.sampling == "sobol":
         bounds = _replicate_interval(group, alpha)
         low, high = bounds["yield_ci_low"], bounds["yield_ci_high"]
+        half = (high - low) / 2
     else:
         low, high = proportion_confint(passed, samples, alpha=alpha, method="wilson")
     cap = study.sample_cap
     if low >= target or high < target or samples >= cap:
         return None
-    wanted = samples_to_decide(passed / samples, samples, target, study.limits.confidence) or cap
+    wanted = samples_to_decide(passed / samples, samples, target, study.limits.confidence, half) or cap
     size = max(2 * samples, math.ceil(1.2 * wanted))
     return min(cap, BLOCK * math.ceil(size / BLOCK))

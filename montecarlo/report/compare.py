@@ -55,8 +55,11 @@ def _settings(summary: dict) -> dict[str, object]:
                 "bore_distribution"):  # fmt: skip
         if key in tolerances:
             flat[f"tolerances.{key}"] = tolerances[key]
-    flat["study.samples"] = summary.get("samples")
-    flat["study.seed"] = summary.get("seed")
+    if "cost" in tolerances:
+        flat["cost"] = tolerances["cost"]
+    flat.update({f"drive.{k}": v for k, v in summary.get("drive", {}).items()})
+    for key in ("samples", "seed", "until_decided", "max_samples"):
+        flat[f"study.{key}"] = summary.get(key)
     return flat
 
 

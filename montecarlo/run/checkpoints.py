@@ -42,8 +42,8 @@ def prepare_checkpoints(checkpoints: Path, stamp: Path, identity: dict, afresh: 
         why = f"{stamp.name} is missing or damaged"
     else:
         changed = [
-            f"{key} {previous.get(key)} → {identity[key]}" for key in ("samples", "seed", "solver")
-            if previous.get(key) != identity[key]
+            f"{key} {previous.get(key)} → {identity[key]}" for key in ("samples", "seed", "solver", "adaptive")
+            if previous.get(key) != identity.get(key)
         ]  # fmt: skip
         if previous.get("study") != identity["study"]:
             changed.append("the study file changed")

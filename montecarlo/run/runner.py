@@ -147,6 +147,7 @@ def run_study(
         stamp = folder / "run.json"
         identity = {
             "inputs": digest, "study": study.digest, "seed": study.seed, "samples": study.samples, "solver": solver,
+            "adaptive": [study.until_decided, study.sample_cap],
         }  # fmt: skip
         prepare_checkpoints(checkpoints, stamp, identity, force or complete, say)
         write_text(stamp, json.dumps(identity, indent=2))
