@@ -668,3 +668,30 @@ def format_quickstart(result: dict) -> str:
         f"answer: {result['answer'] or '(none)'}"
     )
     return line if result["exit_code"] == 0 else line + "\n  " + result["stderr_tail"].replace("\n", "\n  ")
+
+
+def bench_loaded(samples: int = 40) -> dict:
+    """The loaded drive's reference (docs/model.md §8) on Table 1 drive samples at IT7/IT7
+    with per-tooth and per-bore errors, 500 N·m rated on a 10 mm face: samples/s on one
+    thread, the speed the loaded fast path is to improve on (target 5,000 samples/s)."""
+    import numpy as np
+
+    from .mc.sampling import BLOCK, block_generator, draw_block
+    from .model.loaded import Load, solve_loaded
+
+    study = bench_study(BLOCK)
+    pz, bz = study.zones(7, 7)
+    errors = draw_block(block_generator(1, 7, 7, 0), BLOCK, 43, 8, pz, bz, study.profile_distribution,
+                        study.bore_distribution)  # fmt: skip
+    load = Load(rated_torque_nm=500.0, face_width_mm=10.0)
+    solve_loaded(study.drive, errors.profile[:1], errors.bore[:1], load)  # compiled or loaded from the cache
+    start = time.perf_counter()
+    figures = solve_loaded(study.drive, errors.profile[:samples], errors.bore[:samples], load)
+    elapsed = time.perf_counter() - start
+    return {
+        "samples": samples,
+        "samples_per_s": samples / elapsed,
+        "finite": bool(all(np.isfinite(v).all() for v in figures.values())),
+        "lost_motion_median": float(np.median(figures["loaded_lost_motion_arcmin"])),
+        "stiffness_median": float(np.median(figures["torsional_stiffness_nm_per_arcmin"])),
+    }

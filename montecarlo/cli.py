@@ -525,6 +525,16 @@ def _bench(args: argparse.Namespace) -> int:
             f"{row['largest_phi0_rad']:.1e}, Δφ {row['largest_dphi_rad']:.1e}"
         )
 
+    from .bench import bench_loaded
+
+    loaded = bench_loaded()
+    print(
+        f"loaded drive, reference (docs/model.md §8), Table 1 drive IT7/IT7, 500 N·m on 10 mm: "
+        f"{loaded['samples_per_s']:,.1f} samples/s on one thread over {loaded['samples']} samples (no fast path yet; "
+        f"target 5,000); every figure finite: {'yes' if loaded['finite'] else 'NO'}; median loaded lost motion "
+        f"{loaded['lost_motion_median']:.3f} arcmin, stiffness {loaded['stiffness_median']:.0f} N·m/arcmin"
+    )
+
     def say(line: str) -> None:
         print(f"  {line}", file=sys.stderr)
 
