@@ -336,25 +336,35 @@ def _bore_geometry(drive: Drive) -> tuple[np.ndarray, float]:
     return out.bolt_circle_diameter / 2 * np.exp(1j * angles), out.bolt_circle_diameter / 2
 
 
-def _output_range(
+def bore_limits(
     drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
-) -> np.ndarray:
-    """Extreme output-flange rotation ``ψ`` that every bore allows [rad].
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each bore's own limit of the output-flange rotation ``ψ`` [rad], ``(..., N_cs)``.
 
     Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (docs/model.md §5.2), an
-    interval of ``ψ`` in closed form. ``side`` +1 gives the largest ``ψ`` of the
-    intersection, −1 the smallest. Shapes: angles ``(S, A)``, clearance ``(S, N_cs)``.
+    interval ``m_j ± h_j`` of ``ψ`` in closed form; ``side`` +1 gives its upper end, −1 its
+    lower. ``clearance`` broadcasts against ``(..., N_cs)``. Also returns the bore centres
+    ``A_j`` and the pins' nominal positions ``r_j`` (complex) [mm].
     """
     bores, radius = _bore_geometry(drive)
     centre = drive.eccentricity * np.exp(1j * input_angle)[..., None]
-    a = centre + np.exp(1j * disc_angle)[..., None] * bores  # bore centres, (S, A, N_cs)
-    reach = drive.eccentricity + clearance[:, None, :]
+    a = centre + np.exp(1j * disc_angle)[..., None] * bores  # bore centres, (..., N_cs)
+    reach = drive.eccentricity + clearance
     cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
     half = np.arccos(np.clip(cos_half, -1.0, 1.0))
     middle = np.angle(a * np.conj(bores))
-    if side > 0:
-        return (middle + half).min(-1)
-    return (middle - half).max(-1)
+    return middle + side * half, a, bores
+
+
+def _output_range(
+    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
+) -> np.ndarray:
+    """Extreme output-flange rotation ``ψ`` that every bore allows [rad]: the smallest upper
+    limit of :func:`bore_limits` (``side`` +1), or the largest lower one (−1). Shapes:
+    angles ``(S, A)``, clearance ``(S, N_cs)``.
+    """
+    limits, _, _ = bore_limits(drive, input_angle, disc_angle, clearance[:, None, :], side)
+    return limits.min(-1) if side > 0 else limits.max(-1)
 
 
 # --------------------------------------------------------------------------- the solve

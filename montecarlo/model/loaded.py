@@ -44,9 +44,8 @@ from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
 from .geometry import Drive
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits
 
-ARCSEC_PER_RAD = 648000.0 / np.pi
-ARCMIN_PER_RAD = 10800.0 / np.pi
 LAWS = ("hertz", "linear")
 _NEVER = 1e3  # [rad] the gap of a contact that cannot close
 TEST_SHARE = 0.03  # the catalogues' test torque, 3 % of the rated torque
@@ -245,15 +244,7 @@ def _bore_side(drive: Drive, angles: np.ndarray, disc: np.ndarray, clearance: np
     """The bores with the disc at ``disc`` ``(A,)`` [rad]: each bore's own contact angle of
     the flange (docs/model.md §5.2), its gap beyond the first, its lever arm."""
     out = drive.output
-    radius = out.bolt_circle_diameter / 2
-    bores = radius * np.exp(1j * out.bore_angles)  # (N,)
-    centre = drive.eccentricity * np.exp(1j * angles)[:, None]
-    a = centre + np.exp(1j * disc)[:, None] * bores  # bore centres (A, N)
-    reach = drive.eccentricity + clearance[None, :]
-    cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
-    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
-    middle = np.angle(a * np.conj(bores))
-    own = middle + direction * half  # the flange angle at which each bore touches
+    own, a, bores = bore_limits(drive, angles, disc, clearance, direction)  # each bore's contact angle of the flange
     first = own.min(axis=1) if direction > 0 else own.max(axis=1)
     pin = np.exp(1j * own) * bores  # pin centres there
     d = a - pin

@@ -8,11 +8,10 @@ each, and every grade combination's yield in both, with the change in percentage
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
-from ..errors import InputError
 from ..io.files import atomic_write
+from .html import ReportError, read_run_json
 
 COLUMNS = (
     "profile_grade", "bore_grade", "cost_a", "cost_b", "yield_a", "yield_b", "change_points", "low_a", "low_b",
@@ -20,20 +19,13 @@ COLUMNS = (
 )  # fmt: skip
 
 
-class CompareError(InputError):
-    """A folder that is not a finished run (one line naming it)."""
-
-
 def _summary(folder: Path) -> dict:
     path = folder / "summary.json"
-    try:
-        value = json.loads(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise CompareError(f"{folder}: no summary.json; not a finished run folder (run the study first)") from None
-    except ValueError as error:
-        raise CompareError(f"{path}: damaged ({error}); run the study again") from None
-    if not isinstance(value, dict) or "cells" not in value:
-        raise CompareError(f"{path}: not a run's summary (no cells)")
+    if not path.is_file():
+        raise ReportError(f"{folder}: no summary.json; not a finished run folder (run the study first)")
+    value = read_run_json(path)
+    if "cells" not in value:
+        raise ReportError(f"{path}: not a run's summary (no cells)")
     return value
 
 

@@ -93,7 +93,9 @@ def _drive_rows(drive: dict) -> list[tuple[str, str]]:
     return rows
 
 
-def _json(path: Path) -> dict:
+def read_run_json(path: Path) -> dict:
+    """A run folder's JSON record (``summary.json``, ``provenance.json``); a damaged one is
+    one line naming it."""
     try:
         value = json.loads(path.read_text(encoding="utf-8"))
     except ValueError as error:
@@ -108,7 +110,7 @@ def context(folder: Path) -> dict:
     for name in ("summary.json", "provenance.json", "samples.parquet"):
         if not (folder / name).exists():
             raise ReportError(f"{folder}: no {name}; not a finished run folder (run the study first)")
-    summary, provenance = _json(folder / "summary.json"), _json(folder / "provenance.json")
+    summary, provenance = read_run_json(folder / "summary.json"), read_run_json(folder / "provenance.json")
     if "tolerances" not in summary or "drive" not in summary:
         raise ReportError(
             f"{folder / 'summary.json'}: written by an older version (no drive or tolerances); run the study again"
