@@ -289,6 +289,47 @@ def test_lost_motion_refines_a_narrow_peak_that_is_not_the_highest_grid_point():
     assert exact > 1.3089
 
 
+# Seed 7, IT8 profile / IT7 bores, tooth-to-tooth 0.3 (a common and a per-tooth part),
+# sample 99 of block 0: the peak of the play is where the bores that bind change (bore 3's
+# range all but closes), with sides as steep as a square root; it stands 0.07 arcmin above
+# both grid points either side, and refining grid maxima alone read 3.5951 arcmin.
+KINK_PROFILE = np.array(
+    [0.028230927141259448, 0.02456981926641631, 0.026760321276369528, 0.02490891579026771, 0.026529246930389078,
+     0.027792015314369034, 0.020328229416916734, 0.02061020641819032, 0.023074745618941826, 0.02289816888588591,
+     0.024721179228505613, 0.028933460781869723, 0.023193610054552845, 0.027970753634017995, 0.029193981587314635,
+     0.020694685493055524, 0.025819478853837674, 0.022446806345591236, 0.026449669345344914, 0.0284064583573682,
+     0.02688870842295861, 0.025170319147425253, 0.023987881082574214, 0.026739671354409814, 0.023238166151300275,
+     0.020926589324440314, 0.02563323127912417, 0.028959695803094508, 0.026816500367466207, 0.0288483198406241,
+     0.021131957410814643, 0.025230331935556592, 0.027334756787283185, 0.020249314251750514, 0.022626432717765838,
+     0.026076482218505732, 0.023001918008732077, 0.02058314487840699, 0.02482106428496525, 0.02169595576192136,
+     0.024897625396542403, 0.02259941692010368, 0.020598233125757173]
+)[None]  # fmt: skip
+KINK_BORE = np.array(
+    [2.2468653351379732e-03, 6.7272484726314322e-03, 3.4736210019894738e-03, 3.7887270750404101e-06,
+     2.4404385763370754e-03, 5.8733258136210425e-03, 2.5161959156666650e-03, 7.0997264713668438e-03]
+)[None]  # fmt: skip
+
+
+@pytest.mark.parametrize("angles_per_pitch", [24, 48])
+def test_lost_motion_peak_where_the_binding_bore_changes(angles_per_pitch):
+    drive = table1_drive(43)
+    exact = solve(drive, KINK_PROFILE, KINK_BORE, angles_per_pitch=angles_per_pitch).lost_motion_arcmin[0]
+    dense = _dense_play(drive, KINK_PROFILE, KINK_BORE, 100_000)  # a scan: it can only fall short of the peak
+    assert dense <= exact * (1 + 1e-9)
+    assert exact - dense < 2e-4  # the kink's sides: ~0.02 arcmin per 1e-3 rad, 6.3e-5 rad apart
+    assert exact > 3.667
+
+
+def test_fast_lost_motion_peak_where_the_binding_bore_changes():
+    from montecarlo.fast.solver import FastSolver
+
+    drive = table1_drive(43)
+    exact = solve(drive, KINK_PROFILE, KINK_BORE).lost_motion_arcmin[0]
+    fast = FastSolver(drive, 0.03, bore_limit=0.0075).solve(KINK_PROFILE, KINK_BORE)
+    assert not fast["exact"][0]  # the fast path's own answer, not the hand-over's
+    assert fast["lost_motion_arcmin"][0] == pytest.approx(exact, rel=1e-8)
+
+
 def test_transmission_error_is_finite_where_a_tip_contact_appears_at_a_switch():
     # Seed 5, IT6/IT7, sample 1599: the incoming pin's contact appears at a lobe tip right
     # at the switch; 8e-14 rad past it round-off (of the compiled contact) said it did not

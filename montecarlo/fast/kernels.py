@@ -67,6 +67,7 @@ ROOT_STEPS = 3.0  # a contact is interpolated where x is at least this many step
 MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1e-4)
 TURN = 2.0 * math.pi  # every figure is over one input turn, [0, 2π] (the grid reaches half a step beyond)
 _GOLDEN_TOL = 1e-7  # [rad] input angle of a lost-motion peak
+_KINK_TOL = 1e-13  # [rad] input angle of a kink where the binding bore changes (sides as steep as a square root)
 
 # A contact's row in the packed table: x = sqrt(ALPHA + BETA δ), the polynomials are in
 # v = (x − LOW)·SCALE, then ring pin, lobe, trusted flag and the three polynomials'
@@ -680,11 +681,11 @@ def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, m
 
 
 @njit(cache=True)
-def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, phi, plus, minus):
-    """Largest play within one grid step of ``phi``, by golden section [rad]."""
-    contacts, slot_of, geometry, bore_angles = tables.contacts, tables.slot_of, _geometry(tables), tables.bore_angles
-    h, count, blocks, steps = tables.grid[0], int(tables.grid[1]), int(tables.grid[2]), int(tables.grid[3])
-    n_bores = bore_angles.shape[1]
+def _candidates_near(tables, bore_bounds, levels, pruned, phi, plus, minus):
+    """Bores that can bind the largest and the smallest output angle within a grid step of
+    ``phi`` (the blocks either side)."""
+    h, blocks, steps = tables.grid[0], int(tables.grid[2]), int(tables.grid[3])
+    n_bores = tables.bore_angles.shape[1]
     b_lo = min(max(int((phi - h) / h + 0.5) // steps, 0), blocks - 1)
     b_hi = min(max(int((phi + h) / h + 0.5) // steps, 0), blocks - 1)
     n_plus, n_minus = _bore_candidates(bore_bounds, n_bores, b_lo, levels, pruned, plus, minus)
@@ -699,12 +700,33 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, prune
             if extra_minus[i] not in minus[:n_minus]:
                 minus[n_minus] = extra_minus[i]
                 n_minus += 1
-    # The bracket spans two grid intervals: both directions' carriers there, once.
-    base = min(max(math.floor((phi - h) / h + 0.5), 0), count - 4)
-    cache = np.empty((2, 3, ROW_PINS, 8))
+    return n_plus, n_minus
+
+
+@njit(cache=True)
+def _cache_near(tables, delta, slots, hidden, phi, intervals):
+    """Both directions' carriers of the grid intervals around ``phi`` (three, or the one
+    that holds it), and the first's index."""
+    h, count = tables.grid[0], int(tables.grid[1])
+    if intervals == 3:
+        base = min(max(math.floor((phi - h) / h + 0.5), 0), count - 4)
+    else:
+        base = min(max(math.floor(phi / h + 0.5), 0), count - 2)
+    cache = np.empty((2, intervals, ROW_PINS, 8))
     for d in range(2):
-        for i in range(3):
-            _fill(contacts, slot_of, d, slots[d], hidden, delta, base + i, h, geometry[0], cache[d, i])
+        for i in range(intervals):
+            _fill(tables.contacts, tables.slot_of, d, slots[d], hidden, delta, base + i, h, tables.geometry[0],
+                  cache[d, i])  # fmt: skip
+    return cache, base
+
+
+@njit(cache=True)
+def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, phi, plus, minus):
+    """Largest play within one grid step of ``phi``, by golden section [rad]."""
+    geometry, bore_angles, h = _geometry(tables), tables.bore_angles, tables.grid[0]
+    n_plus, n_minus = _candidates_near(tables, bore_bounds, levels, pruned, phi, plus, minus)
+    # The bracket spans two grid intervals: both directions' carriers there, once.
+    cache, base = _cache_near(tables, delta, slots, hidden, phi, 3)
     lo, hi = max(phi - h, 0.0), min(phi + h, TURN)  # inside the turn
     c, e = roots.golden_points(lo, hi)
     fc = _play_cached(geometry, bore_angles, cache, base, h, c, delta, reach, plus, n_plus, minus, n_minus)
@@ -725,13 +747,56 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, prune
 
 
 @njit(cache=True)
-def _play_cached(geometry, bore_angles, cache, base, h, phi, delta, reach, plus, n_plus, minus, n_minus):
+def _envelopes_cached(geometry, cache, base, h, phi, delta):
+    """The disc's lag and lead limits at ``phi`` from the cached carriers [rad]."""
     position = phi / h + 0.5
     i = min(max(math.floor(position) - base, 0), cache.shape[1] - 1)
     u = position - (base + i)
     lag = _interpolate(cache[0, i], u, geometry, LAG, phi, delta)
-    lead = -_interpolate(cache[1, i], u, geometry, LEAD, phi, delta)
+    return lag, -_interpolate(cache[1, i], u, geometry, LEAD, phi, delta)
+
+
+@njit(cache=True)
+def _play_cached(geometry, bore_angles, cache, base, h, phi, delta, reach, plus, n_plus, minus, n_minus):
+    lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
     return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+
+
+@njit(cache=True)
+def _crossing(geometry, bore_angles, cache, base, h, phi, delta, reach, side, p, q):
+    """``side · (L_p − L_q)`` at ``phi``: bore ``p``'s own limit of the output angle less
+    bore ``q``'s, upper ends (``side`` +1, the disc at its lag limit) or lower (−1)."""
+    lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
+    lam = lag if side > 0 else lead
+    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
+    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
+    return side * (m - m_q) + (half - half_q)
+
+
+@njit(cache=True)
+def _kink_play(tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, a, side, p, q, plus, minus):
+    """The play where the bore that sets its upper end (``side`` +1) or its lower end (−1)
+    changes from ``p`` (at grid point ``a``) to ``q`` (at ``a + 1``): at the crossing of
+    their limits, by Illinois' false position [rad]."""
+    geometry, bore_angles, h = _geometry(tables), tables.bore_angles, tables.grid[0]
+    n_plus, n_minus = _candidates_near(tables, bore_bounds, levels, pruned, a * h, plus, minus)
+    cache, base = _cache_near(tables, delta, slots, hidden, a * h, 1)
+    lo, hi = (a - 0.5) * h, (a + 0.5) * h
+    f_lo = _crossing(geometry, bore_angles, cache, base, h, lo, delta, reach, side, p, q)  # ≤ 0: p binds
+    f_hi = _crossing(geometry, bore_angles, cache, base, h, hi, delta, reach, side, p, q)  # ≥ 0: q binds
+    x = lo if f_lo >= 0.0 else hi  # (the grid's second-order bores disagree at the very crossing)
+    if f_lo < 0.0 < f_hi:
+        sided = 0
+        x = roots.false_position(lo, hi, f_lo, f_hi)
+        for _ in range(100):
+            f = _crossing(geometry, bore_angles, cache, base, h, x, delta, reach, side, p, q)
+            if f == 0.0 or math.isnan(f):
+                break
+            lo, hi, f_lo, f_hi, sided = roots.illinois_step(x, f, lo, hi, f_lo, f_hi, sided)
+            if hi - lo <= _KINK_TOL * (1.0 + abs(x)):
+                break
+            x = roots.false_position(lo, hi, f_lo, f_hi)
+    return _play_cached(geometry, bore_angles, cache, base, h, x, delta, reach, plus, n_plus, minus, n_minus)
 
 
 @njit(cache=True)
@@ -746,21 +811,37 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus):
-    """Output play at grid point ``a`` from both envelopes there [rad]."""
+def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding):
+    """Output play at grid point ``a`` from both envelopes there [rad]; the bores that set
+    its upper and its lower end into ``binding[a]``."""
     lag, lead = values[0, a], -values[1, a]
     top, bottom = np.inf, -np.inf
     for k in range(n_plus):
         g = bore_geometry[a, plus[k]]
         m = g[0] - lag * g[1] + 0.5 * lag * lag * g[2]  # w = w0 − λ, to second order
         gap = g[3] - lag * g[4] + 0.5 * lag * lag * g[5]
-        top = min(top, m + half_range(radius, gap, reach[plus[k]]))
+        value = m + half_range(radius, gap, reach[plus[k]])
+        if value < top:
+            top, binding[a, 0] = value, plus[k]
     for k in range(n_minus):
         g = bore_geometry[a, minus[k]]
         m = g[0] - lead * g[1] + 0.5 * lead * lead * g[2]
         gap = g[3] - lead * g[4] + 0.5 * lead * lead * g[5]
-        bottom = max(bottom, m - half_range(radius, gap, reach[minus[k]]))
+        value = m - half_range(radius, gap, reach[minus[k]])
+        if value > bottom:
+            bottom, binding[a, 1] = value, minus[k]
     return (lag + top) - (lead + bottom)
+
+
+@njit(cache=True)
+def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
+    """Bore ``j``'s own limit of the output angle at grid point ``a`` [rad]: its upper end
+    with the disc at its lag limit (``side`` +1), its lower end at the lead limit (−1)."""
+    lam = values[0, a] if side > 0 else -values[1, a]
+    g = bore_geometry[a, j]
+    m = g[0] - lam * g[1] + 0.5 * lam * lam * g[2]
+    gap = g[3] - lam * g[4] + 0.5 * lam * lam * g[5]
+    return lam + m + side * half_range(radius, gap, reach[j])
 
 
 @njit(cache=True)
@@ -824,6 +905,7 @@ def _lost_motion(
     lead_angles, lead_values = switch_angles[1], switch_values[1]
     lead_switches = FIRST
     play = np.full(count, np.nan)
+    binding = np.full((count, 2), -1, np.int64)  # the bores that set the play's upper and lower end
     best = -np.inf
     for b in np.argsort(-bound):
         if bound[b] < best:
@@ -853,13 +935,15 @@ def _lost_motion(
         # Grid points 1 .. count − 2 lie inside the turn; its ends are taken as they are.
         for a in range(max(b * steps, 1), min((b + 1) * steps, count - 2) + 1):
             if math.isnan(play[a]):
-                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus)
+                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding)
                 best = max(best, play[a])
         for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
             if 1 <= a < count - 1 and math.isnan(play[a]):
                 other = min(a // steps, blocks - 1)
                 n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, next_plus, next_minus)
-                play[a] = _grid_play(bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m)
+                play[a] = _grid_play(
+                    bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m, binding
+                )
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
@@ -909,6 +993,36 @@ def _lost_motion(
         if math.isnan(refined):
             return JUMP, np.nan
         result = max(result, refined)
+    # And every step over which the bore that binds changes: the play has a kink there (the
+    # least upper limit, the largest lower one) whose sides can be as steep as a square root
+    # where a bore's range closes, so that it stands far above both grid points.
+    for a in range(1, count - 2):
+        if math.isnan(play[a]) or math.isnan(play[a + 1]):
+            continue
+        if binding[a, 0] == binding[a + 1, 0] and binding[a, 1] == binding[a + 1, 1]:
+            continue
+        # Each bore's limit being monotone over a step, the kink lies below both bores' larger
+        # end values; a kink of an envelope inside the step rises by about its change over it.
+        top = np.inf
+        for j in (binding[a, 0], binding[a + 1, 0]):
+            top = min(top, max(_bore_limit(bore_geometry, radius, reach, values, a, j, 1),
+                               _bore_limit(bore_geometry, radius, reach, values, a + 1, j, 1)))  # fmt: skip
+        bottom = -np.inf
+        for j in (binding[a, 1], binding[a + 1, 1]):
+            bottom = max(bottom, min(_bore_limit(bore_geometry, radius, reach, values, a, j, -1),
+                                     _bore_limit(bore_geometry, radius, reach, values, a + 1, j, -1)))  # fmt: skip
+        slack = abs(values[0, a + 1] - values[0, a]) + abs(values[1, a + 1] - values[1, a])
+        if top - bottom + slack < result:
+            continue
+        for side in (1, -1):
+            p, q = binding[a, 0 if side > 0 else 1], binding[a + 1, 0 if side > 0 else 1]
+            if p == q:
+                continue
+            value = _kink_play(tables, bore_bounds, delta, reach, slots, hidden, levels, pruned, a, side, p, q, plus,
+                               minus)  # fmt: skip
+            if math.isnan(value):
+                return JUMP, np.nan
+            result = max(result, value)
     return OK, result
 
 

@@ -691,14 +691,11 @@ def _lost_motion(
     envelopes on it.
     """
     z1 = drive.z1
-
-    def play(phi: np.ndarray, lag: np.ndarray, lead: np.ndarray) -> np.ndarray:
-        nominal = -phi / z1
-        return _output_range(drive, phi, nominal + lag, clearance, +1) - _output_range(
-            drive, phi, nominal + lead, clearance, -1
-        )
-
-    grid_play = play(turn, lag, lead)
+    nominal = -turn / z1
+    upper, _, _ = bore_limits(drive, turn, nominal + lag, clearance[:, None, :], +1)  # (S, A, N_cs)
+    lower, _, _ = bore_limits(drive, turn, nominal + lead, clearance[:, None, :], -1)
+    top, bottom = upper.min(-1), lower.max(-1)
+    grid_play = top - bottom
     best = grid_play.max(axis=1)
     # Every grid maximum whose neighbourhood can hold more than the largest grid value:
     # between grid points a peak rises above its grid point by at most about the play's
@@ -712,6 +709,35 @@ def _lost_motion(
     peak = (grid_play >= left) & (grid_play >= right) & (grid_play + rise >= best[:, None])
     case, a = np.nonzero(peak)
     lo, hi = _bracket(turn[case], a)
+    # And every step over which the bore that binds changes and whose kink can reach the
+    # largest value: the play has a kink there (the least upper limit, the largest lower
+    # one) whose sides can be as steep as a square root where a bore's range closes
+    # (§5.2), so that it stands far above both grid points. Each bore's limit being
+    # monotone over a step, the kink lies below both bores' larger end values.
+    step_case, step = np.nonzero(
+        (upper[:, 1:].argmin(-1) != upper[:, :-1].argmin(-1)) | (lower[:, 1:].argmax(-1) != lower[:, :-1].argmax(-1))
+    )
+    if step_case.size:
+        ends = [upper[step_case, step], upper[step_case, step + 1], lower[step_case, step], lower[step_case, step + 1]]
+        first, second = ends[0].argmin(-1), ends[1].argmin(-1)  # the binding upper limits at either end
+        x = np.arange(step_case.size)
+        top_bound = np.minimum(
+            np.maximum(ends[0][x, first], ends[1][x, first]), np.maximum(ends[0][x, second], ends[1][x, second])
+        )
+        first, second = ends[2].argmax(-1), ends[3].argmax(-1)
+        bottom_bound = np.maximum(
+            np.minimum(ends[2][x, first], ends[3][x, first]), np.minimum(ends[2][x, second], ends[3][x, second])
+        )
+        # A kink of an envelope within the step rises by about its change over the step.
+        slack = np.abs(lag[step_case, step + 1] - lag[step_case, step]) + np.abs(
+            lead[step_case, step + 1] - lead[step_case, step]
+        )
+        keep = top_bound - bottom_bound + slack >= best[step_case]
+        keep &= turn[step_case, step + 1] > turn[step_case, step]
+        step_case, step = step_case[keep], step[keep]
+    case = np.concatenate([case, step_case])
+    lo = np.concatenate([lo, turn[step_case, step]])
+    hi = np.concatenate([hi, turn[step_case, step + 1]])
 
     def at(phi: np.ndarray) -> np.ndarray:
         lag_at = tooth_envelope(drive, phi, delta[case], +1).rotation
