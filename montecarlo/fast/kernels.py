@@ -141,8 +141,8 @@ def _pin_ends(contacts, slot_of, d, a, pin, delta):
     lobe = int(contacts[d, a, k0, LOBE])
     if int(contacts[d, a + 1, k1, LOBE]) != lobe:
         return np.inf, 0.0, 0.0, np.inf, 0.0, 0.0, False
-    y0, r0, c0, ok0 = _three(contacts, d, a, k0, delta[lobe])
-    y1, r1, c1, ok1 = _three(contacts, d, a + 1, k1, delta[lobe])
+    y0, r0, c0, ok0 = _three(contacts, d, a, k0, delta[pin, lobe])
+    y1, r1, c1, ok1 = _three(contacts, d, a + 1, k1, delta[pin, lobe])
     return y0, r0, c0, y1, r1, c1, ok0 and ok1
 
 
@@ -227,7 +227,7 @@ def _interpolable(contacts, d, a, k, delta, h, z1):
     beta = contacts[d, a, k, BETA]
     if beta <= 0.0:
         return False
-    square = contacts[d, a, k, ALPHA] + beta * delta[int(contacts[d, a, k, LOBE])]
+    square = contacts[d, a, k, ALPHA] + beta * delta[int(contacts[d, a, k, PIN]), int(contacts[d, a, k, LOBE])]
     limit = ROOT_STEPS * h / z1
     return square >= limit * limit
 
@@ -278,7 +278,7 @@ def exact_contact(geometry, d, phi, pin, delta, start):
     z1, n, r, e = geometry[0], geometry[1], geometry[2], geometry[3]
     direction = 1 if d == 0 else -1
     lobe = contact.lobe(z1, n, direction, phi, pin)
-    rotation, rate, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, pin, delta[lobe], start)
+    rotation, rate, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, pin, delta[pin, lobe], start)
     return direction * rotation, direction * rate, exists, theta
 
 
@@ -350,13 +350,15 @@ def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
 
 @njit(cache=True)
 def _lobe_levels(delta, limit, levels):
-    """The profile-error levels either side of each lobe's error, ``levels`` ``(z1, 2)``."""
+    """The profile-error levels either side of the offset each pin meets on each lobe,
+    ``levels`` ``(N, z1, 2)``."""
     inverse = LEVELS / limit
-    for j in range(delta.size):
-        level = delta[j] * inverse
-        lo = min(int(level), LEVELS)
-        levels[j, 0] = lo
-        levels[j, 1] = min(lo if level <= lo else lo + 1, LEVELS)
+    for k in range(delta.shape[0]):
+        for j in range(delta.shape[1]):
+            level = delta[k, j] * inverse
+            lo = min(int(level), LEVELS)
+            levels[k, j, 0] = lo
+            levels[k, j, 1] = min(lo if level <= lo else lo + 1, LEVELS)
 
 
 @njit(cache=True)
@@ -365,9 +367,9 @@ def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
     :func:`_lobe_levels`); returns the block's upper bound on the envelope."""
     upper = np.inf
     for e in range(entity_count[d, b]):
-        lobe = entities[d, b, e, 1]
-        lower[e] = bounds[d, b, e, levels[lobe, 0], 0]
-        upper = min(upper, bounds[d, b, e, levels[lobe, 1], 1])
+        pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
+        lower[e] = bounds[d, b, e, levels[pin, lobe, 0], 0]
+        upper = min(upper, bounds[d, b, e, levels[pin, lobe, 1], 1])
     return upper
 
 
@@ -394,7 +396,8 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             k = entities[d, b, e, 2 + i]
             if k < 0:
                 continue
-            square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * delta[entities[d, b, e, 1]]
+            offset = delta[entities[d, b, e, 0], entities[d, b, e, 1]]
+            square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * offset
             if square < 0.0:
                 continue
             x = math.sqrt(square)
@@ -941,9 +944,7 @@ def _lost_motion(
             if 1 <= a < count - 1 and math.isnan(play[a]):
                 other = min(a // steps, blocks - 1)
                 n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, next_plus, next_minus)
-                play[a] = _grid_play(
-                    bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m, binding
-                )
+                play[a] = _grid_play(bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m, binding)
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
@@ -1125,21 +1126,28 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
 
 
 @njit(cache=True, nogil=True)
-def solve_range(tables, bore_tables, delta, clearance, with_bores, out, first, last):
+def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, first, last):
     """Figures of samples ``first .. last − 1`` into their rows of ``out`` ``(S, 7)``: ratio
     deviation, λ max, λ min, lost motion [rad], φ0, φ at the first bore contact, status
-    (:data:`OK` or why the sample is doubtful). Without the GIL: threads take slices
-    (:func:`montecarlo.numerics.threads.in_slices`)."""
+    (:data:`OK` or why the sample is doubtful). ``delta`` ``(S, z1)`` the lobes' profile
+    errors, ``ring`` ``(S, N)`` how much each ring pin's radius falls short: every kernel
+    takes the offset each pin meets on each lobe, their sum ``(N, z1)``
+    (:func:`montecarlo.model.kinematics.pair_errors`). Without the GIL: threads take
+    slices (:func:`montecarlo.numerics.threads.in_slices`)."""
     count = int(tables.grid[1])
     values = np.empty((2, count))
     slots = np.empty((2, count), np.int64)
     xs = np.empty((2, count))
     angles = np.empty((2, MAX_SWITCHES))
     switch_values = np.empty((2, MAX_SWITCHES))
-    levels = np.empty((delta.shape[1], 2), np.int64)
+    n, z = ring.shape[1], delta.shape[1]
+    lobe_error = np.empty((n, z))
+    levels = np.empty((n, z, 2), np.int64)
     hidden = np.empty((2, count, HIDDEN_PINS), np.int64)
     for s in range(first, last):
-        lobe_error = delta[s]
+        for k in range(n):
+            for j in range(z):
+                lobe_error[k, j] = delta[s, j] + ring[s, k]
         hidden[:] = -1
         _lobe_levels(lobe_error, tables.grid[4], levels)
         status, deviation, lag_switches, peak = _lag(

@@ -117,11 +117,13 @@ class LoadedSolver:
         width = int(count.max())
         ids = np.zeros((2, rows, width), np.int64)
         lobes = np.zeros((2, rows, width), np.int64)
+        pins = np.zeros((2, rows, width), np.int64)
         for d in range(2):
             for row in range(rows):
                 b, turn = row % per_pitch, row // per_pitch
                 base = np.flatnonzero(alive[d, b])
                 ids[d, row, : base.size] = (d * per_pitch + b) * n + base
+                pins[d, row, : base.size] = (base + turn) % n
                 lobes[d, row, : base.size] = every[d, row, (base + turn) % n]
         if drive.output is not None:
             out = drive.output
@@ -139,7 +141,7 @@ class LoadedSolver:
             np.ascontiguousarray(mu.reshape(flat)), np.ascontiguousarray(arm.reshape(flat)),
             np.ascontiguousarray(coefficient.reshape(flat)),
             np.ascontiguousarray(np.nan_to_num(spread, nan=np.inf).reshape(-1, LEVELS)), ids, count.astype(np.int64),
-            lobes, phases,
+            lobes, pins, phases,
         )  # fmt: skip
         rated = load.rated_torque_nm * 1000.0
         self.parameters = np.array([
@@ -147,16 +149,24 @@ class LoadedSolver:
             radius, drive.eccentricity, load.test_torque * 1000.0, rated / 2, rated,
         ], dtype=float)  # fmt: skip
 
-    def solve(self, profile_error: np.ndarray, bore_error: np.ndarray | None = None, *, fallback: bool = True) -> dict:
+    def solve(
+        self,
+        profile_error: np.ndarray,
+        bore_error: np.ndarray | None = None,
+        *,
+        ring_error: np.ndarray | None = None,
+        fallback: bool = True,
+    ) -> dict:
         """The loaded figures of each sample, as :func:`montecarlo.model.loaded.solve_loaded`
         gives them, and ``loaded_exact`` (True where the reference gave them).
 
-        ``profile_error`` ``(S, z1)`` in ``[0, profile_limit]`` and ``bore_error``
-        ``(S, N_cs)`` beyond the designed clearance [mm]. A sample the reference cannot
-        solve either (a contact past the line-contact formula) has NaN figures.
+        ``profile_error`` ``(S, z1)``, ``bore_error`` ``(S, N_cs)`` beyond the designed
+        clearance and ``ring_error`` ``(S, N)`` [mm], every offset a pin meets on a lobe in
+        ``[0, profile_limit]``. A sample the reference cannot solve either (a contact past
+        the line-contact formula) has NaN figures.
         """
         drive = self.drive
-        delta = tabulated_errors(profile_error, drive.z1, self.profile_limit)
+        delta, ring = tabulated_errors(profile_error, drive.z1, self.profile_limit, ring_error, drive.ring_pins)
         s = delta.shape[0]
         bores = drive.output is not None
         if bores:
@@ -167,7 +177,7 @@ class LoadedSolver:
         else:
             errors, clearance = None, np.zeros((s, 1))
         out = np.full((s, _COLUMNS), np.nan)
-        arrays = (*self.tables, self.parameters, delta, clearance, bores)
+        arrays = (*self.tables, self.parameters, delta, ring, clearance, bores)
 
         def part(first: int, last: int) -> None:
             _solve_range(*arrays, out, np.int64(first), np.int64(last))
@@ -189,7 +199,12 @@ class LoadedSolver:
         if rows.size:  # by the reference, or NaN where it cannot either
             exact = (
                 solve_loaded_or_nan(
-                    drive, delta[rows], None if errors is None else errors[rows], self.load, self.angles_per_pitch
+                    drive,
+                    delta[rows],
+                    None if errors is None else errors[rows],
+                    self.load,
+                    self.angles_per_pitch,
+                    None if ring_error is None else ring[rows],
                 )
                 if fallback
                 else {name: np.nan for name in FIGURES}
@@ -393,8 +408,8 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
 
 
 @njit(cache=True, nogil=True, error_model="numpy")  # a 0/0 is a NaN, flagged, never an exception
-def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, phases, parameters, delta, clearance, with_bores,
-                 out, first, last):  # fmt: skip
+def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, parameters, delta, ring, clearance,
+                 with_bores, out, first, last):  # fmt: skip
     """Loaded figures of samples ``first .. last − 1`` into ``out`` (see ``_COLUMNS``)."""
     per_pitch, n = int(parameters[1]), int(parameters[2])
     step, levels, b_law, bore_coefficient = parameters[4], int(parameters[5]), parameters[6], parameters[7]
@@ -403,8 +418,8 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, phases, parame
     rows = n * per_pitch
     n_bores = clearance.shape[1]
     z = delta.shape[1]
-    level = np.empty(z, np.int64)
-    share = np.empty(z)
+    level = np.empty((n, z), np.int64)  # of the offset each pin meets on each lobe
+    share = np.empty((n, z))
     cand_mu, cand_arm, cand_law, cand_gap, below = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     force, logs = np.empty(n), np.empty(n)
     angle = np.empty(4)  # output at +T_test, −T_test, T_r / 2, T_r
@@ -412,11 +427,12 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, phases, parame
     bore_gap, bore_arm, bore_law = np.empty(n_bores), np.empty(n_bores), np.empty(n_bores)
     bore_force, bore_logs = np.empty(n_bores), np.empty(n_bores)
     for s in range(first, last):
-        for j in range(z):
-            x = delta[s, j] / step
-            lv = min(int(x), levels - 1)
-            level[j] = lv
-            share[j] = x - lv
+        for k in range(n):
+            for j in range(z):
+                x = (delta[s, j] + ring[s, k]) / step
+                lv = min(int(x), levels - 1)
+                level[k, j] = lv
+                share[k, j] = x - lv
         for j in range(n_bores):
             reach[j] = e + clearance[s, j]
         play, stiffness, te_max, te_min, force_max = -np.inf, np.inf, -np.inf, np.inf, 0.0
@@ -429,7 +445,7 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, phases, parame
                 alive = count[d, row % per_pitch]
                 for i in range(alive):
                     c = ids[d, row, i]
-                    lv = level[lobes[d, row, i]]
+                    lv = level[pins[d, row, i], lobes[d, row, i]]
                     below[i] = mu[c, lv]
                     threshold = min(threshold, mu[c, lv + 1] + spread[c, lv])
                 m_count = 0
@@ -439,13 +455,13 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, phases, parame
                     if not y0 <= threshold + 1e-12:
                         continue
                     c = ids[d, row, i]
-                    lobe = lobes[d, row, i]
-                    lv = level[lobe]
+                    pin, lobe = pins[d, row, i], lobes[d, row, i]
+                    lv = level[pin, lobe]
                     y1 = mu[c, lv + 1]
                     if not math.isfinite(y1):
                         continue  # ends at a lobe tip inside this level: its arm is nil there
                     a0, a1 = arm[c, lv], arm[c, lv + 1]
-                    t = share[lobe]
+                    t = share[pin, lobe]
                     if a0 > 0.0 and a1 > 0.0 and step / a0 < 4.0 * (y1 - y0) and step / a1 < 4.0 * (y1 - y0):
                         t2 = t * t
                         t3 = t2 * t

@@ -68,15 +68,27 @@ class _Table:
     trusted: np.ndarray  # bool: fit error below _RELIABLE and not padding
 
 
-def tabulated_errors(profile_error: np.ndarray, z1: int, limit: float) -> np.ndarray:
-    """``profile_error`` ``(S, z1)`` as a contiguous array, checked against a table's range
-    ``[0, limit]`` [mm]; a ``ValueError`` otherwise (a caller's bug: studies draw inside it)."""
+def tabulated_errors(
+    profile_error: np.ndarray, z1: int, limit: float, ring_error: np.ndarray | None = None, pins: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``profile_error`` ``(S, z1)`` and ``ring_error`` ``(S, pins)`` (zeros for None) as
+    contiguous arrays, checked against a table's range: every offset a pin meets on a lobe,
+    ``δ_j + r_k``, in ``[0, limit]`` [mm]; a ``ValueError`` otherwise (a caller's bug:
+    studies draw inside it)."""
     delta = np.ascontiguousarray(profile_error, dtype=float)
     if delta.ndim != 2 or delta.shape[1] != z1:
         raise ValueError(f"profile_error must have shape (S, {z1})")
-    if not np.isfinite(delta).all() or np.any(delta < 0) or np.any(delta > limit * (1 + 1e-12)):
-        raise ValueError(f"profile errors must be finite and lie in [0, {limit}] mm for this table")
-    return delta
+    s = delta.shape[0]
+    ring = np.zeros((s, pins)) if ring_error is None else np.ascontiguousarray(ring_error, dtype=float)
+    if ring.shape != (s, pins) or not np.isfinite(ring).all():
+        raise ValueError(f"ring_error must be finite, of shape ({s}, {pins})")
+    if not np.isfinite(delta).all():
+        raise ValueError("profile errors must be finite")
+    low = delta.min(axis=1, initial=np.inf) + ring.min(axis=1, initial=0.0 if pins == 0 else np.inf)
+    high = delta.max(axis=1, initial=-np.inf) + ring.max(axis=1, initial=0.0 if pins == 0 else -np.inf)
+    if np.any(low < 0) or np.any(high > limit * (1 + 1e-12)):
+        raise ValueError(f"profile errors (with the ring pins') must lie in [0, {limit}] mm for this table")
+    return delta, ring
 
 
 def bore_phases(drive: Drive, phi: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -407,7 +419,12 @@ class FastSolver:
         )
 
     def solve(
-        self, profile_error: np.ndarray, bore_error: np.ndarray | None = None, *, fallback: bool = True
+        self,
+        profile_error: np.ndarray,
+        bore_error: np.ndarray | None = None,
+        *,
+        ring_error: np.ndarray | None = None,
+        fallback: bool = True,
     ) -> dict[str, np.ndarray]:
         """Kinematic figures of each sample, as :func:`montecarlo.model.kinematics.solve` gives them.
 
@@ -418,6 +435,9 @@ class FastSolver:
         bore_error : ndarray (S, N_cs) or None
             Radial clearance error of each bore [mm], beyond the designed clearance (as
             :func:`montecarlo.model.kinematics.solve` takes it).
+        ring_error : ndarray (S, N) or None
+            How much each ring pin's radius falls short of nominal [mm]; with the profile
+            error it must stay within ``profile_limit``.
         fallback : bool
             Solve the samples the tables cannot vouch for with the exact solver (default);
             without it their figures are NaN (for searches that only need candidates).
@@ -430,7 +450,7 @@ class FastSolver:
             without ``fallback``, where it would have).
         """
         drive = self.drive
-        delta = tabulated_errors(profile_error, drive.z1, self.profile_limit)
+        delta, ring = tabulated_errors(profile_error, drive.z1, self.profile_limit, ring_error, drive.ring_pins)
         s = delta.shape[0]
         bores = drive.output is not None and bore_error is not None
         bore_error = np.asarray(bore_error, dtype=float) if bores else None
@@ -446,7 +466,7 @@ class FastSolver:
             bore_tables = self._bores
         else:
             bore_tables = _NO_BORES
-        arrays = (self.packed, bore_tables, np.ascontiguousarray(delta), np.ascontiguousarray(clearance), bores)
+        arrays = (self.packed, bore_tables, delta, ring, np.ascontiguousarray(clearance), bores)
         out = np.full((s, 7), np.nan)
 
         def part(first: int, last: int) -> None:
@@ -472,7 +492,10 @@ class FastSolver:
             rows = np.flatnonzero(doubtful)
             errors = None if bore_error is None else bore_error[rows]
             # A sample neither can solve gets NaN figures (it then fails every limit).
-            exact = solve_or_nan(drive, delta[rows], errors, list(result), angles_per_pitch=self.exact_angles_per_pitch)
+            exact = solve_or_nan(
+                drive, delta[rows], errors, list(result), None if ring_error is None else ring[rows],
+                angles_per_pitch=self.exact_angles_per_pitch,
+            )  # fmt: skip
             for name in list(result):
                 result[name][rows] = exact[name]
         result["exact"] = doubtful

@@ -112,6 +112,24 @@ def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, directi
     return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
 
 
+def pair_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None) -> np.ndarray:
+    """The normal offset ring pin ``k`` meets on lobe ``j``, ``δ_j + r_k`` ``(S, N, z1)`` [mm].
+
+    A ring pin whose radius is ``r_k`` short of nominal touches a lobe exactly where the
+    nominal pin touches that lobe offset inward by ``r_k`` more: the contact is the pin
+    centre on the curve offset by the pin's radius (docs/model.md §2.3). So one array of
+    offsets per pin and lobe carries both. ``profile_error`` ``(S, z1)`` (or already
+    ``(S, N, z1)``), ``ring_error`` ``(S, N)`` or None (a read-only view then).
+    """
+    profile_error = np.asarray(profile_error, dtype=float)
+    if profile_error.ndim == 3:
+        return profile_error
+    s, n = profile_error.shape[0], drive.ring_pins
+    if ring_error is None:
+        return np.broadcast_to(profile_error[:, None, :], (s, n, drive.z1))
+    return profile_error[:, None, :] + np.asarray(ring_error, dtype=float)[:, :, None]
+
+
 def pin_contact(
     drive: Drive,
     input_angle: np.ndarray,
@@ -129,8 +147,9 @@ def pin_contact(
         Eccentric angle ``φ1`` [rad]; broadcast with ``pin`` and ``case``.
     pin : ndarray of int
         Ring-pin index ``k`` (pin at ``2πk/N``).
-    profile_error : ndarray, shape (S, z1)
-        Inward normal offset of each lobe ``δ_j`` [mm].
+    profile_error : ndarray, shape (S, z1) or (S, N, z1)
+        Inward normal offset of each lobe ``δ_j`` [mm], or the offset each pin meets on
+        each lobe (:func:`pair_errors`).
     case : ndarray of int
         Row of ``profile_error`` for each element.
     direction : {+1, -1}
@@ -149,7 +168,8 @@ def pin_contact(
     """
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
     lobe = contact_lobe(drive, input_angle, pin, direction)
-    return flank_contact(drive, input_angle, pin, profile_error[case, lobe], direction)
+    offset = profile_error[case, pin, lobe] if np.ndim(profile_error) == 3 else profile_error[case, lobe]
+    return flank_contact(drive, input_angle, pin, offset, direction)
 
 
 def flank_contact(
@@ -184,11 +204,12 @@ def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndar
     ----------
     input_angle : ndarray, shape (A,) or (S, A)
         ``φ1`` [rad].
-    profile_error : ndarray, shape (S, z1)
-        ``δ_j`` [mm].
+    profile_error : ndarray, shape (S, z1) or (S, N, z1)
+        ``δ_j`` [mm], or the offset each pin meets on each lobe (:func:`pair_errors`).
     direction : {+1, -1}
         Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
     """
+    profile_error = pair_errors(drive, profile_error)
     s = profile_error.shape[0]
     angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
     angles = np.require(angles, None, ["C", "W"])
@@ -453,6 +474,7 @@ def solve(
     profile_error: object,
     bore_error: object = None,
     *,
+    ring_error: object = None,
     angles_per_pitch: int = 48,
     turns: int = 1,
 ) -> Solution:
@@ -465,7 +487,11 @@ def solve(
         Profile error of every lobe [mm]: a scalar or ``(S,)`` is uniform over the lobes.
     bore_error : array_like, shape (), (S,) or (S, N_cs), optional
         Radial clearance of each bore beyond nominal [mm], on top of the designed
-        clearance of ``drive``; default 0. Ignored without an output mechanism.
+        clearance of ``drive``; default 0. Ignored without an output mechanism. (An output
+        pin thinner than nominal by ``2c`` adds ``c`` to its bore's clearance.)
+    ring_error : array_like, shape (), (S,) or (S, N), optional
+        How much each ring pin's radius falls short of nominal [mm] (half its diameter's
+        shortfall): it adds to the offset of every lobe that pin meets (:func:`pair_errors`).
     angles_per_pitch : int
         Grid points per ring-pin pitch of the input, ``2π/N``. Switches are solved
         exactly; the grid only has to separate them (see the resolution test).
@@ -477,11 +503,15 @@ def solve(
     Solution
     """
     z1, n = drive.z1, drive.ring_pins
-    delta = _as_cases(profile_error, z1, "profile_error")
-    s = delta.shape[0]
+    lobes = _as_cases(profile_error, z1, "profile_error")
+    s = lobes.shape[0]
+    ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s)
+    if ring is not None and ring.shape[0] != s:
+        raise ValueError(f"ring_error has {ring.shape[0]} cases, profile_error {s}")
+    delta = pair_errors(drive, lobes, ring)
     if np.any(delta >= max_profile_error(drive)):
         raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
-    uniform = bool(np.all(delta == delta[:, :1]))
+    uniform = bool(np.all(delta == delta[:, :1, :1]))
     pitch = 2 * np.pi / n
     if uniform:  # the ratio repeats every pitch (docs/model.md §4)
         grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
@@ -499,7 +529,7 @@ def solve(
     te_max = lag.rotation.max(axis=1)
     if switches.case.size:
         np.maximum.at(te_max, switches.case, switches.rotation)
-    te_min = _refine_min_lag(drive, cycle_grid, lag, delta)
+    te_min = _refine_min_lag(drive, cycle_grid, lag, delta, periodic=uniform)
 
     phi0 = dphi = lost_motion = np.full(s, np.nan)
     if drive.output is not None:
@@ -515,7 +545,7 @@ def solve(
             turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
             turn_lag = lag if turns == 1 else tooth_envelope(drive, turn, delta, +1)
             lead = tooth_envelope(drive, turn, delta, -1)
-            lost_motion = _lost_motion(drive, delta, clearance, turn, turn_lag.rotation, lead.rotation)
+            lost_motion = _lost_motion(drive, delta, clearance, turn, turn_lag.rotation, lead.rotation, periodic=False)
         lost_motion = lost_motion * ARCMIN_PER_RAD
 
     return Solution(
@@ -531,19 +561,26 @@ def solve(
     )
 
 
-def solve_or_nan(drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, names, **options) -> dict:
+def solve_or_nan(
+    drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, names, ring_error=None, **options
+) -> dict:
     """:func:`solve` of cases ``(S, z1)``, the figures ``names`` as arrays ``(S,)``, and
     ``solved`` ``(S,)``: a case the solver cannot solve (:class:`SolverError`) gets NaN
     figures and ``solved`` False, and the other cases of the batch are not lost."""
     try:
-        exact = solve(drive, profile_error, bore_error, **options)
+        exact = solve(drive, profile_error, bore_error, ring_error=ring_error, **options)
         return {**{name: getattr(exact, name) for name in names}, "solved": np.ones(len(profile_error), bool)}
     except SolverError:
         if len(profile_error) == 1:
             return {**{name: np.full(1, np.nan) for name in names}, "solved": np.zeros(1, bool)}
     parts = [
         solve_or_nan(
-            drive, profile_error[i : i + 1], None if bore_error is None else bore_error[i : i + 1], names, **options
+            drive,
+            profile_error[i : i + 1],
+            None if bore_error is None else bore_error[i : i + 1],
+            names,
+            None if ring_error is None else ring_error[i : i + 1],
+            **options,
         )
         for i in range(len(profile_error))
     ]
@@ -556,9 +593,9 @@ def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) 
     return _Envelope(env.rotation[:, 0], env.rate[:, 0], env.pin[:, 0])
 
 
-def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray) -> np.ndarray:
+def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray, periodic: bool) -> np.ndarray:
     """Smallest lag over the cycle: the grid minimum refined by golden section."""
-    lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1))
+    lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1), periodic)
     # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
     return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
 
@@ -575,12 +612,13 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
         return env.rotation - phi / z1, env.rate - 1.0 / z1
 
     lo = np.zeros(delta.shape[0])
-    hi = _expand(fdf, lo, 2 * delta.max(axis=1) / drive.eccentricity + 1e-9, positive=False)
+    largest = delta.max(axis=(1, 2))
+    hi = _expand(fdf, lo, 2 * largest / drive.eccentricity + 1e-9, positive=False)
     phi0, converged = rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase A (φ0) did not converge")
     # Without profile error a tooth touches at once (λ = 0 up to round-off).
-    return np.where(delta.max(axis=1) == 0, 0.0, phi0)
+    return np.where(largest == 0, 0.0, phi0)
 
 
 def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.ndarray) -> np.ndarray:
@@ -628,15 +666,19 @@ def _expand(
     raise SolverError("could not bracket the backlash root")
 
 
-def _bracket(grid: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The grid neighbours around index ``a`` of each case's grid ``(S, A)``; the cycle is
-    periodic, so at either end the bracket reaches one spacing beyond the grid."""
+def _bracket(grid: np.ndarray, a: np.ndarray, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The grid neighbours around index ``a`` of each case's grid ``(S, A)``. Where the
+    cycle is periodic (a uniform error: one pitch) the bracket reaches one spacing beyond
+    either end of the grid; else (one turn of per-tooth errors, after which the disc has
+    moved a tooth on) it stops at the ends: every figure is over that one turn."""
     rows = np.arange(grid.shape[0])
     last = grid.shape[1] - 1
     first_step = grid[:, 1] - grid[:, 0]
     last_step = grid[:, -1] - grid[:, -2]
     lo = np.where(a > 0, grid[rows, np.maximum(a - 1, 0)], grid[rows, 0] - last_step)
     hi = np.where(a < last, grid[rows, np.minimum(a + 1, last)], grid[rows, last] + first_step)
+    if not periodic:
+        lo, hi = np.maximum(lo, grid[:, 0]), np.minimum(hi, grid[:, last])
     return lo, hi
 
 
@@ -655,9 +697,10 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
     # The pin opposite the eccentric passes a tip at φ1 = α_k + π, once per turn.
     passes = pin_angle[:, None] + np.pi + 2 * np.pi * np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)[None, :]
     passes = passes.ravel()  # (P,)
-    theta = pin_angle.repeat(passes.size // n) + passes / z1
+    pin = np.arange(n).repeat(passes.size // n)
+    theta = pin_angle[pin] + passes / z1
     lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
-    tip_radius = r + e - delta[:, lobe]  # (S, P)
+    tip_radius = r + e - delta[:, pin, lobe]  # (S, P)
     cosine = np.clip((r * r + e * e - tip_radius**2) / (2 * r * e), -1.0, 1.0)
     half_width = np.pi - np.arccos(cosine)  # ρ_k >= tip radius within ± this of the pass
     events = np.concatenate([passes - half_width, passes + half_width], axis=1)
@@ -676,11 +719,17 @@ def _lost_motion_uniform(
     turn = np.linspace(0.0, 2 * np.pi, n * (cycle_grid.size - 1) + 1)
     lag = _tile(lag_cycle.rotation, n)
     lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
-    return _lost_motion(drive, delta, clearance, np.broadcast_to(turn, lag.shape), lag, lead)
+    return _lost_motion(drive, delta, clearance, np.broadcast_to(turn, lag.shape), lag, lead, periodic=True)
 
 
 def _lost_motion(
-    drive: Drive, delta: np.ndarray, clearance: np.ndarray, turn: np.ndarray, lag: np.ndarray, lead: np.ndarray
+    drive: Drive,
+    delta: np.ndarray,
+    clearance: np.ndarray,
+    turn: np.ndarray,
+    lag: np.ndarray,
+    lead: np.ndarray,
+    periodic: bool,
 ) -> np.ndarray:
     """Lost motion at the output, the maximum over one input turn [rad].
 
@@ -708,7 +757,7 @@ def _lost_motion(
     rise = np.maximum(np.abs(grid_play - left), np.abs(right - grid_play))
     peak = (grid_play >= left) & (grid_play >= right) & (grid_play + rise >= best[:, None])
     case, a = np.nonzero(peak)
-    lo, hi = _bracket(turn[case], a)
+    lo, hi = _bracket(turn[case], a, periodic)
     # And every step over which the bore that binds changes and whose kink can reach the
     # largest value: the play has a kink there (the least upper limit, the largest lower
     # one) whose sides can be as steep as a square root where a bore's range closes

@@ -44,7 +44,7 @@ from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits, pair_errors
 
 LAWS = ("hertz", "linear")
 _NEVER = 1e3  # [rad] the gap of a contact that cannot close
@@ -205,15 +205,15 @@ def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, rotation, arm, rad
         phi = angles[a]
         for k in range(int(n)):
             lobe = contact.lobe(z1, n, direction, phi, k)
-            lam, _, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, k, delta[lobe])
+            lam, _, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, k, delta[k, lobe])
             if not exists or not math.isfinite(lam):
                 rotation[a, k], arm[a, k], radius[a, k] = direction * np.inf, np.nan, np.nan
                 continue
-            gx, gy, dx, dy = contact.curve(n, r, e, theta, delta[lobe])
+            gx, gy, dx, dy = contact.curve(n, r, e, theta, delta[k, lobe])
             speed = math.sqrt(dx * dx + dy * dy)
             step = 1e-6
-            _, _, ax, ay = contact.curve(n, r, e, theta + step, delta[lobe])
-            _, _, bx, by = contact.curve(n, r, e, theta - step, delta[lobe])
+            _, _, ax, ay = contact.curve(n, r, e, theta + step, delta[k, lobe])
+            _, _, bx, by = contact.curve(n, r, e, theta - step, delta[k, lobe])
             ddx, ddy = (ax - bx) / (2 * step), (ay - by) / (2 * step)
             kappa = (dx * ddy - dy * ddx) / speed**3  # of Γ, positive where convex
             rotation[a, k] = lam
@@ -242,8 +242,13 @@ def ring_contacts(
     centre [mm] (0 there) and the profile's radius of curvature at the contact [mm]
     (negative concave; bounded by the pin circle radius where the profile is nearly
     flat, its body's size then bounding the approach). ``delta`` is each lobe's profile
-    error [mm]."""
+    error ``(z1,)`` or the offset each pin meets on each lobe ``(N, z1)`` [mm]
+    (:func:`montecarlo.model.kinematics.pair_errors`: a ring pin short of its radius
+    touches as a nominal pin on a lobe offset that much more; its contact law takes the
+    radii of that offset and the nominal pin, a few micrometres on millimetres of
+    curvature being a part in 10³ of a logarithm's argument)."""
     shape = (angles.size, drive.ring_pins)
+    delta = np.broadcast_to(np.asarray(delta, dtype=float), (drive.ring_pins, drive.z1))
     rotation, arm, radius = np.empty(shape), np.empty(shape), np.empty(shape)
     _ring_contacts(
         float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, drive.pin_radius,
@@ -352,16 +357,22 @@ def check_load(drive: Drive, load: Load) -> None:
 
 
 def solve_loaded(
-    drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, load: Load, angles_per_pitch: int = 4
+    drive: Drive,
+    profile_error: np.ndarray,
+    bore_error: np.ndarray | None,
+    load: Load,
+    angles_per_pitch: int = 4,
+    ring_error: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The loaded figures of each sample (:data:`FIGURES`), over one input turn.
 
-    ``profile_error`` ``(S, z1)`` and ``bore_error`` ``(S, N_cs)`` (beyond the designed
-    clearance) [mm], as :func:`montecarlo.model.kinematics.solve` takes them. The turn is
-    sampled at ``angles_per_pitch`` input angles per ring-pin pitch.
+    ``profile_error`` ``(S, z1)``, ``bore_error`` ``(S, N_cs)`` (beyond the designed
+    clearance) and ``ring_error`` ``(S, N)`` [mm], as :func:`montecarlo.model.kinematics.solve`
+    takes them. The turn is sampled at ``angles_per_pitch`` input angles per ring-pin pitch.
     """
-    delta = np.atleast_2d(np.asarray(profile_error, dtype=float))
-    s = delta.shape[0]
+    lobes = np.atleast_2d(np.asarray(profile_error, dtype=float))
+    s = lobes.shape[0]
+    delta = pair_errors(drive, lobes, None if ring_error is None else np.atleast_2d(ring_error))
     angles = np.arange(drive.ring_pins * angles_per_pitch) * (2 * np.pi / (drive.ring_pins * angles_per_pitch))
     bores = drive.output is not None
     if bores:
@@ -386,7 +397,12 @@ def solve_loaded(
 
 
 def solve_loaded_or_nan(
-    drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, load: Load, angles_per_pitch: int = 4
+    drive: Drive,
+    profile_error: np.ndarray,
+    bore_error: np.ndarray | None,
+    load: Load,
+    angles_per_pitch: int = 4,
+    ring_error: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """:func:`solve_loaded` one sample at a time: a sample the reference refuses (a contact
     loaded past the line-contact formula) or cannot balance gets NaN figures, and the other
@@ -396,7 +412,7 @@ def solve_loaded_or_nan(
     for i in range(len(delta)):
         try:
             one = solve_loaded(drive, delta[i : i + 1], None if bore_error is None else bore_error[i : i + 1], load,
-                               angles_per_pitch)  # fmt: skip
+                               angles_per_pitch, None if ring_error is None else ring_error[i : i + 1])  # fmt: skip
         except (LoadError, RuntimeError):
             continue
         for name in FIGURES:

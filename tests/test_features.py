@@ -1,0 +1,129 @@
+"""Features beyond the profile and the bores (docs/model.md §2.3): ring pins short of their
+radius, in the exact solver, the fast path and the loaded drive."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from montecarlo.fast.loaded import LoadedSolver
+from montecarlo.fast.solver import FastSolver
+from montecarlo.model.geometry import Drive
+from montecarlo.model.kinematics import actual_curve, solve, tooth_envelope
+from montecarlo.model.loaded import Load, solve_loaded
+from montecarlo.paper.reproduce import table1_drive
+
+RIGID = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
+
+
+def _errors(drive, samples, seed, profile=0.015, bore=0.008, ring=0.004):
+    rng = np.random.default_rng(seed)
+    return (
+        rng.uniform(0, profile, (samples, drive.z1)),
+        rng.uniform(0, bore, (samples, drive.output.output_pins)),
+        rng.uniform(0, ring, (samples, drive.ring_pins)),
+    )
+
+
+def test_ring_pins_without_error_change_nothing():
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 3, seed=1)
+    nothing = np.zeros((3, drive.ring_pins))
+    plain, zero = solve(drive, profile, bore), solve(drive, profile, bore, ring_error=nothing)
+    fast = FastSolver(drive, 0.02, bore_limit=0.008)
+    loaded = LoadedSolver(drive, Load(rated_torque_nm=300.0, face_width_mm=10.0), 0.02)
+    for name in RIGID:
+        np.testing.assert_array_equal(getattr(plain, name), getattr(zero, name), err_msg=name)
+    for solver in (fast, loaded):
+        a, b = solver.solve(profile, bore), solver.solve(profile, bore, ring_error=nothing)
+        for name in a:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_uniform_ring_pin_reduction_is_the_equal_equidistant_offset():
+    # Every pin short of its radius by r touches as the nominal pin touches the profile
+    # offset r further in: every figure, rigid and loaded, is the offset profile's.
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 2, seed=2)
+    r = 0.003
+    ring = np.full((2, drive.ring_pins), r)
+    thin, offset = solve(drive, profile, bore, ring_error=ring), solve(drive, profile + r, bore)
+    for name in RIGID:
+        np.testing.assert_allclose(getattr(thin, name), getattr(offset, name), rtol=1e-12, err_msg=name)
+    fast = FastSolver(drive, 0.02, bore_limit=0.008)
+    a, b = fast.solve(profile, bore, ring_error=ring), fast.solve(profile + r, bore)
+    for name in RIGID:
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-12, err_msg=name)
+    load = Load(rated_torque_nm=300.0, face_width_mm=10.0)
+    a, b = solve_loaded(drive, profile, bore, load, ring_error=ring), solve_loaded(drive, profile + r, bore, load)
+    for name in a:
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-12, err_msg=name)
+    # And it is not nothing: alone, it is a lost motion of about 2r/(e·z1) (docs/model.md §4,
+    # 0.2 % short of it for the Table 1 drive).
+    alone = solve(drive, np.zeros((1, drive.z1)), np.zeros((1, 8)), ring_error=ring[:1]).lost_motion_arcmin[0]
+    assert alone == pytest.approx(2 * r / (drive.eccentricity * drive.z1) * 10800 / np.pi, rel=5e-3)
+
+
+def _distance(drive, delta, lobe, disc_angle, centre, point):
+    """Distance from ``point`` (complex, fixed frame) to lobe ``lobe``'s flank of the disc's
+    surface: the nominal pin-centre curve offset in by the lobe's error and the pin radius
+    (docs/model.md §2), by a bounded scalar minimisation, independent of the solver."""
+    z1 = drive.z1
+
+    def squared(theta):
+        surface, _ = actual_curve(drive, np.array(theta), delta[lobe] + drive.pin_radius)
+        return abs(centre + np.exp(1j * disc_angle) * complex(surface) - point) ** 2
+
+    best = np.inf
+    for lo, hi in (
+        (2 * np.pi * lobe / z1, 2 * np.pi * (lobe + 0.5) / z1),
+        (2 * np.pi * (lobe + 0.5) / z1, 2 * np.pi * (lobe + 1) / z1),
+    ):
+        found = minimize_scalar(squared, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
+        best = min(best, found.fun)
+    return np.sqrt(best)
+
+
+def test_a_thin_ring_pin_touches_the_disc_at_its_own_radius():
+    # Checked by distances to the disc's surface, not by the offset the solver uses: at the
+    # driven disc's angle the carrying pin, of radius rp − r_k, touches the surface and no
+    # pin cuts into it.
+    drive = Drive.from_module(9, 1.0, 0.3, 1.0)
+    rng = np.random.default_rng(4)
+    delta = rng.uniform(0, 0.01, (1, drive.z1))
+    ring = rng.uniform(0, 0.008, (1, drive.ring_pins))
+    angles = rng.uniform(0, 2 * np.pi, 4)
+    envelope = tooth_envelope(drive, angles, delta[:, None, :] + ring[:, :, None], +1)
+    n = drive.ring_pins
+    for phi, lag, carrier in zip(angles, envelope.rotation[0], envelope.pin[0], strict=True):
+        disc = lag - phi / drive.z1
+        centre = drive.eccentricity * np.exp(1j * phi)
+        clearance = []
+        for k in range(n):
+            point = drive.pin_circle_radius * np.exp(2j * np.pi * k / n)
+            # The pin sits between the lobes either side of its nearest valley.
+            theta = (2 * np.pi * k / n + phi / drive.z1) % (2 * np.pi)
+            valley = int(np.rint(theta * drive.z1 / (2 * np.pi)))
+            near = min(_distance(drive, delta[0], (valley + j) % drive.z1, disc, centre, point) for j in (-1, 0))
+            clearance.append(near - (drive.pin_radius - ring[0, k]))
+        clearance = np.array(clearance)
+        assert clearance[carrier] == pytest.approx(0.0, abs=1e-9)
+        assert clearance.min() > -1e-9
+
+
+def test_fast_paths_follow_the_references_with_ring_pin_errors():
+    drive = table1_drive(43)
+    profile, bore, ring = _errors(drive, 12, seed=5)
+    fast = FastSolver(drive, 0.02, bore_limit=0.008).solve(profile, bore, ring_error=ring)
+    exact = solve(drive, profile, bore, ring_error=ring)
+    assert not fast["exact"].any()  # the fast path's own answers
+    for name in RIGID:
+        np.testing.assert_allclose(fast[name], getattr(exact, name), rtol=1e-6, err_msg=name)
+    load = Load(rated_torque_nm=300.0, face_width_mm=10.0)
+    quick = LoadedSolver(drive, load, 0.02).solve(profile[:3], bore[:3], ring_error=ring[:3])
+    reference = solve_loaded(drive, profile[:3], bore[:3], load, ring_error=ring[:3])
+    assert not quick["loaded_exact"].any()
+    for name in reference:
+        np.testing.assert_allclose(quick[name], reference[name], rtol=1e-4, err_msg=name)
+    # The tables cover the sum a pin meets on a lobe, and say so when it is outside them.
+    with pytest.raises(ValueError, match="ring pins"):
+        FastSolver(drive, 0.016, bore_limit=0.008).solve(profile, bore, ring_error=ring)
