@@ -93,6 +93,7 @@ class Tables(NamedTuple):
     grid: np.ndarray  # (spacing, count, blocks, steps, limit)
     geometry: np.ndarray  # (z1, N, R, e, ε = e / bolt radius, bolt radius)
     bore_angles: np.ndarray  # (2, N_cs): cos and sin of each bore's angle in the disc frame
+    pairs: np.ndarray  # (P, 2): every (ring pin, lobe) the entities meet
 
 
 class BoreTables(NamedTuple):
@@ -349,16 +350,16 @@ def _exact_switch(geometry, d, delta, p, q, lo, hi, guess, bracketed):
 
 
 @njit(cache=True)
-def _lobe_levels(delta, limit, levels):
+def _lobe_levels(delta, limit, pairs, levels):
     """The profile-error levels either side of the offset each pin meets on each lobe,
-    ``levels`` ``(N, z1, 2)``."""
+    ``levels`` ``(N, z1, 2)``, for the ``pairs`` the bounds read."""
     inverse = LEVELS / limit
-    for k in range(delta.shape[0]):
-        for j in range(delta.shape[1]):
-            level = delta[k, j] * inverse
-            lo = min(int(level), LEVELS)
-            levels[k, j, 0] = lo
-            levels[k, j, 1] = min(lo if level <= lo else lo + 1, LEVELS)
+    for i in range(pairs.shape[0]):
+        k, j = pairs[i, 0], pairs[i, 1]
+        level = delta[k, j] * inverse
+        lo = min(int(level), LEVELS)
+        levels[k, j, 0] = lo
+        levels[k, j, 1] = min(lo if level <= lo else lo + 1, LEVELS)
 
 
 @njit(cache=True)
@@ -1149,7 +1150,7 @@ def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, fi
             for j in range(z):
                 lobe_error[k, j] = delta[s, j] + ring[s, k]
         hidden[:] = -1
-        _lobe_levels(lobe_error, tables.grid[4], levels)
+        _lobe_levels(lobe_error, tables.grid[4], tables.pairs, levels)
         status, deviation, lag_switches, peak = _lag(
             tables, lobe_error, levels, values[0], slots[0], hidden, xs[0], angles[0], switch_values[0]
         )

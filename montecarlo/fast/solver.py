@@ -367,7 +367,10 @@ class FastSolver:
              rotation, stacked("rate", sign=True), stacked("curvature", sign=True)], axis=-1,
         )  # fmt: skip
         entities = np.concatenate([entity_pin[..., None], entity_lobe[..., None], entity_slot], axis=-1)
+        # Every (ring pin, lobe) an entity meets: the offsets whose levels a sample needs.
+        met = np.unique(np.stack([entity_pin, entity_lobe], axis=-1).reshape(-1, 2), axis=0)
         return kernels.Tables(
+            pairs=np.ascontiguousarray(met, dtype=np.int64),
             contacts=np.ascontiguousarray(contacts),
             slot_of=slot_of,
             entities=np.ascontiguousarray(entities),
