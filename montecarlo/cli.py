@@ -65,10 +65,14 @@ input columns (one row per drive; units in the names):
   module_mm, addendum_factor, pin_factor
                              the module form, or instead the direct form:
   pin_circle_radius_mm, eccentricity_mm, pin_radius_mm
-  profile_error_mm           inward offset of every lobe [mm], >= 0
+  profile_error_mm           inward offset of every lobe [mm] (negative: material added)
+  ring_pin_error_mm          how much every ring pin's radius falls short [mm], default 0;
+                             with profile_error_mm not negative (docs/model.md §2.3)
   output_pins, output_pin_diameter_mm, bolt_circle_diameter_mm, bore_diameter_mm
                              the output mechanism (all four, or none)
   bore_error_mm              radial clearance of every bore beyond nominal [mm], default 0
+  output_pin_error_mm        how much every output pin's radius falls short [mm], default 0;
+                             with bore_error_mm not negative
   rated_torque_nm, face_width_mm
                              the load [N·m, mm] (docs/model.md §8); with them, optionally
   test_torque_nm             [N·m], default 3 % of rated
@@ -92,7 +96,10 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 bolt_circle_diameter_mm, bore_diameter_mm; profile_modification_mm
   [tolerances]  profile_grades, bore_grades (ISO 286 IT grades), distribution, cp, cpk,
                 tooth_to_tooth (0-1), bore_distribution, empirical_profile,
-                empirical_bore (CSV of fractions), sampling (random or sobol)
+                empirical_bore (CSV of fractions), sampling (random or sobol);
+                profile_zone (removed, or centred: added or removed); ISO 286 classes:
+                bore_fit ("H{grade}", "G{grade}" or "H7"), output_pin_fit ("g6"),
+                ring_pin_fit ("h5"), pin_distribution (docs/model.md §6.6)
   [load]        optional, the loaded drive: rated_torque_nm, face_width_mm, test_torque_nm
                 (default 3 % of rated), contact_law (hertz or linear),
                 contact_stiffness_n_per_mm (linear), youngs_modulus_mpa, poisson_ratio
@@ -400,6 +407,7 @@ def _profile(args: argparse.Namespace) -> int:
     from .io.files import output_path
     from .io.profile import check_zones, write_profile
     from .io.study import load_study
+    from .model.tolerances import ToleranceError, grade_name
 
     if not 0.001 <= args.chord_um <= 100.0:
         raise InputError(f"--chord-um: between 0.001 and 100 µm (a chord tolerance for cutting), got {args.chord_um:g}")
@@ -411,21 +419,25 @@ def _profile(args: argparse.Namespace) -> int:
         raise InputError(f"-o {given}: give a .dxf file (the SVG is written beside it, {given.stem}.svg)")
     target = output_path(given, [args.study])
     output_path(target.with_suffix(".svg"), [args.study])  # refused before anything is written
-    check_zones(study.drive, study.profile_modification, args.grade, args.bore_grade)
+    check_zones(study.drive, study.profile_modification, args.grade, args.bore_grade, study.profile_centred)
+    bore_grade = args.bore_grade if args.bore_grade is not None else args.grade
+    try:
+        bore_offset = study.bore_offset(int(grade_name(bore_grade)[2:])) if study.drive.output is not None else 0.0
+    except (ToleranceError, ValueError) as error:
+        raise InputError(f"--bore-grade: {study.bore_fit}{bore_grade}: {error}") from None
     info = write_profile(
-        study.drive,
-        study.profile_modification,
-        args.grade,
-        args.bore_grade,
-        target,
-        args.chord_um / 1000.0,
-        study.title,
-    )
-    bores = "" if info["bore_zone_mm"] is None else f"; bores +{info['bore_zone_mm'] * 1000:.4g} µm radial"
+        study.drive, study.profile_modification, args.grade, args.bore_grade, target, args.chord_um / 1000.0,
+        study.title, centred=study.profile_centred, bore_offset=bore_offset,
+    )  # fmt: skip
+    bores = ""
+    if info["bore_zone_mm"] is not None:
+        start = f" from +{bore_offset * 1000:.4g} µm" if bore_offset else ""
+        bores = f"; bores +{info['bore_zone_mm'] * 1000:.4g} µm radial{start}"
+    where = "wide, centred on the profile" if study.profile_centred else "further in"
     print(
         f"{study.name}: {info['dxf']} and {info['svg']}: profile {info['profile_points']:,} points within "
         f"{args.chord_um:g} µm of the curve, IT{args.grade} zone {info['profile_zone_mm'] * 1000:.4g} µm "
-        f"further in{bores}"
+        f"{where}{bores}"
     )
     return EXIT_OK
 
@@ -453,7 +465,8 @@ def _allowable(args: argparse.Namespace) -> int:
     print(f"{study.name}: {study.title}")
     if play:
         if args.profile_grade is not None:
-            d = study.profile_modification + profile_zone(drive, args.profile_grade)
+            g = args.profile_grade
+            d = study.profile_floor(g) + profile_zone(drive, g) + study.ring_pin_range[1]
             named = f"IT{args.profile_grade}, {d * um:.4g} µm"
         else:
             d = args.profile_error_mm

@@ -8,7 +8,7 @@ from scipy.optimize import minimize_scalar
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import actual_curve, solve, tooth_envelope
+from montecarlo.model.kinematics import actual_curve, case_errors, solve, tooth_envelope
 from montecarlo.model.loaded import Load, solve_loaded
 from montecarlo.paper.reproduce import table1_drive
 
@@ -92,7 +92,7 @@ def test_a_thin_ring_pin_touches_the_disc_at_its_own_radius():
     delta = rng.uniform(0, 0.01, (1, drive.z1))
     ring = rng.uniform(0, 0.008, (1, drive.ring_pins))
     angles = rng.uniform(0, 2 * np.pi, 4)
-    envelope = tooth_envelope(drive, angles, delta[:, None, :] + ring[:, :, None], +1)
+    envelope = tooth_envelope(drive, angles, case_errors(drive, delta, ring), +1)
     n = drive.ring_pins
     for phi, lag, carrier in zip(angles, envelope.rotation[0], envelope.pin[0], strict=True):
         disc = lag - phi / drive.z1
@@ -127,3 +127,33 @@ def test_fast_paths_follow_the_references_with_ring_pin_errors():
     # The tables cover the sum a pin meets on a lobe, and say so when it is outside them.
     with pytest.raises(ValueError, match="ring pins"):
         FastSolver(drive, 0.016, bore_limit=0.008).solve(profile, bore, ring_error=ring)
+
+
+def test_a_study_with_pin_fits_draws_them_beside_the_same_profile_and_bores(tmp_path):
+    from montecarlo.io.study import load_study
+    from montecarlo.mc.chunks import Chunk, fast_solver, run_chunk, solver_errors
+    from studies import SMALL, write_study
+
+    plain = load_study(write_study(tmp_path, SMALL, "plain.toml"))
+    fitted = load_study(
+        write_study(tmp_path, SMALL.replace("bore_grades = [7]", 'bore_grades = [7]\noutput_pin_fit = "g6"\n'
+                                            'ring_pin_fit = "h5"'), "fitted.toml")
+    )  # fmt: skip
+    chunk = Chunk(6, 7, 0, 1, 40)
+    before, _ = run_chunk(plain, fast_solver(plain), chunk)
+    after, _ = run_chunk(fitted, fast_solver(fitted), chunk)
+    # The pins come from a stream of their own: the profile and the bores are what they were.
+    for name in ("profile_error_mm", "bore_error_mm"):
+        np.testing.assert_array_equal(np.stack(before[name]), np.stack(after[name]), err_msg=name)
+    ring, pins = np.stack(after["ring_pin_error_mm"]), np.stack(after["output_pin_error_mm"])
+    assert ring.shape == (40, 26) and pins.shape == (40, 6)
+    assert ring.min() >= 0.0 and ring.max() <= 0.0025  # h5 at 4 mm: IT5 = 5 µm
+    assert pins.min() >= 0.0025 and pins.max() <= 0.007  # g6 at 8 mm: −14 to −5 µm
+    assert ring.std() > 0 and pins.std() > 0
+    # Thinner pins: more lost motion, sample by sample.
+    assert np.all(after["lost_motion_arcmin"].to_numpy() > before["lost_motion_arcmin"].to_numpy())
+    # And the figures are the exact solver's of the pair offsets and the clearances with the pins'.
+    profile, bore, ring = solver_errors(fitted, after.iloc[:3])
+    exact = solve(fitted.drive, profile, bore, ring_error=ring)
+    for name in RIGID:
+        np.testing.assert_allclose(after[name].to_numpy()[:3], getattr(exact, name), rtol=1e-6, err_msg=name)

@@ -105,3 +105,21 @@ def test_the_command_writes_both_files_and_refuses_bad_options_in_one_line(tmp_p
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and words in err
         assert not (tmp_path / "bad.dxf").exists()
+
+
+def test_a_centred_zone_and_a_bore_class_draw_both_limits(tmp_path):
+    # docs/model.md §6.6: a centred profile zone is half its width either side of the designed
+    # profile; a G bore's zone starts half its lower deviation beyond the designed bore.
+    target = tmp_path / "centred.dxf"
+    modification, offset = 0.015, 0.0035
+    write_profile(DRIVE, modification, 7, 7, target, centred=True, bore_offset=offset)
+    doc = ezdxf.readfile(target)
+    limits = [e for e in doc.modelspace() if e.dxf.layer == "PROFILE_ZONE"]
+    assert len(limits) == 2
+    zone = profile_zone(DRIVE, 7)
+    for line, expected in zip(limits, (modification + zone / 2, modification - zone / 2), strict=True):
+        points = np.array([(x, y) for x, y, *_ in line.get_points()])
+        np.testing.assert_array_equal(points, outline(DRIVE, expected, CHORD)[0])
+    radii = sorted({round(e.dxf.radius, 9) for e in doc.modelspace() if e.dxf.layer == "BORES_ZONE"})
+    bore = DRIVE.output.bore_diameter / 2
+    assert radii == pytest.approx([bore + offset, bore + offset + bore_zone(DRIVE, 7)])

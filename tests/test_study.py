@@ -50,6 +50,21 @@ BAD = [
     ("confidence = 0.95", "confidence = 0.95\n[cost]\nprofile = { IT8 = 1.0 }", "cost.profile: gives no cost for IT6"),
     ("confidence = 0.95", "confidence = 0.95\n[cost]\nprofile = { IT6 = 1e308, IT8 = 1.0 }", "cost.profile.IT6"),
     ("confidence = 0.95", 'confidence = 0.95\n[cost]\nprofile = { IT6 = 3, "6" = 1, IT8 = 1 }', "second time"),
+    # ISO 286 classes of the bores and the pins (docs/model.md §2.3).
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "h{grade}"', "tolerances.bore_fit: 'h{grade}' is a shaft"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "H6"', "fixes the bores at IT6"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "X{grade}"', "tolerances.bore_fit"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "K{grade}"', "tighter than d_cs + 2e"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "G6"', "tolerances.output_pin_fit"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "m6"', "tighter than d_cs + 2e"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nring_pin_fit = "k5"', "profile_modification_mm of at least"),
+    ("tooth_to_tooth = 0.3", "tooth_to_tooth = 0.3\nring_pin_fit = 5", "tolerances.ring_pin_fit"),
+    (
+        "tooth_to_tooth = 0.3",
+        'tooth_to_tooth = 0.3\nring_pin_fit = "h5"\npin_distribution = "empirical"',
+        "tolerances.pin_distribution",
+    ),
+    ("bore_grades = [7]", "", "tolerances.bore_grades: missing"),
 ]
 
 
@@ -66,6 +81,21 @@ def test_bad_study_is_refused_with_one_line(tmp_path, old, new, words):
     assert len(lines) == 1 and "Traceback" not in result.stderr
     assert str(path) in lines[0] and words in lines[0]
     assert not out.exists()
+
+
+def test_fits_place_the_zones(tmp_path):
+    # H7 bores on IT7's own grade, g6 output pins, h5 ring pins (ISO 286-1: g at 8 mm es = −5 µm,
+    # IT6 = 9 µm; h5 at 4 mm: IT5 = 5 µm); a G bore's clearance starts at half its EI (+5 µm at 9.4 mm).
+    text = SMALL.replace("bore_grades = [7]\n", 'bore_fit = "H7"\noutput_pin_fit = "g6"\nring_pin_fit = "h5"\n')
+    study = load_study(write_study(tmp_path, text))
+    assert study.bore_grades == (7,) and study.bore_offset(7) == 0.0
+    assert study.output_pin_range == pytest.approx((0.0025, 0.007))
+    assert study.ring_pin_range == pytest.approx((0.0, 0.0025))
+    loose = load_study(
+        write_study(tmp_path, SMALL.replace("bore_grades = [7]", 'bore_grades = [7]\nbore_fit = "G{grade}"'))
+    )
+    assert loose.bore_offset(7) == pytest.approx(0.0025)
+    assert loose.clearance_limit == pytest.approx(0.0025 + 0.015 / 2)  # IT7 at 9.4 mm: 15 µm
 
 
 def test_size_beyond_iso_286_is_refused(tmp_path):

@@ -186,7 +186,8 @@ def allowable_for_yield(
     """
     from ..fast.solver import FastSolver
     from ..mc.audit import relative_difference
-    from ..mc.sampling import block_generator, draw_block
+    from ..mc.chunks import error_columns
+    from ..mc.sampling import block_generator, draw_block, draw_pins, pin_generator
     from ..mc.yields import passes
 
     drive = study.drive
@@ -210,6 +211,31 @@ def allowable_for_yield(
         study.tooth_to_tooth,
         0.0,
     )
+    # Toleranced pins at their classes, drawn once (the same for every width); a bore
+    # class other than H placed as at the first swept grade.
+    wanted = error_columns(study)
+    pins = draw_pins(
+        pin_generator(study.seed, 1, 1, 10**8), samples, drive.ring_pins, bores,
+        study.ring_pin_range if "ring_pin_error_mm" in wanted else None,
+        study.output_pin_range if "output_pin_error_mm" in wanted else None, study.pin_distribution,
+    )  # fmt: skip
+    ring_top = study.ring_pin_range[1] if pins.ring is not None else 0.0
+    pin_clearance = pins.output if pins.output is not None else 0.0
+    bore_grade_of = fixed if feature == "profile" else study.bore_grades[0]
+
+    def floor_of(pz: float) -> float:  # the study's modification, less half a centred zone
+        return study.profile_modification - (pz / 2 if study.profile_centred else 0.0)
+
+    def ring_of(rows=slice(None)):
+        return None if pins.ring is None else pins.ring[rows]
+
+    def clearance_of(bz, rows=slice(None)):
+        if not bores:
+            return None
+        clear = study.bore_offset_at(bz, bore_grade_of) + (pin_clearance if np.ndim(pin_clearance) == 0 else
+                                                            pin_clearance[rows])  # fmt: skip
+        return clear + bz * unit.bore[rows]
+
     zone_of = (
         (lambda g: bore_zone_or_none(drive, g)) if feature == "bore" else (lambda g: profile_zone_or_none(drive, g))
     )
@@ -218,20 +244,22 @@ def allowable_for_yield(
     if feature == "bore":
         fixed_zone = profile_zone(drive, fixed)
         top = 4 * max(z for g in range(5, 12) if (z := zone_of(g)) is not None)
-        solver = FastSolver(drive, study.profile_modification + fixed_zone)
+        solver = FastSolver(drive, study.profile_modification + fixed_zone + ring_top)
     else:
         fixed_zone = bore_zone(drive, fixed) if bores else 0.0
         # Per-tooth errors seldom allow a wider zone than a few times the uniform worst case.
         uniform = allowable_profile(drive, limits.fluctuation_percent).allowable_mm
         top = min((max_profile_error(drive) - study.profile_modification) * 0.9, 3 * uniform)
-        solver = FastSolver(drive, study.profile_modification + top)
+        if study.profile_centred:  # no wider than the designed modification leaves room for
+            top = min(top, 2 * (study.profile_modification + min(study.ring_pin_range[0], 0.0)))
+        solver = FastSolver(drive, study.profile_modification + top + ring_top)
 
     @functools.cache  # the grade checks and the exact check revisit widths the bisection saw
     def metrics(width: float) -> dict:
         pz, bz = (fixed_zone, width) if feature == "bore" else (width, fixed_zone)
-        profile = study.profile_modification + pz * unit.profile
-        bore_error = bz * unit.bore if bores else None
-        return solver.solve(np.minimum(profile, solver.profile_limit), bore_error)
+        profile = floor_of(pz) + pz * unit.profile
+        clipped = np.minimum(profile, solver.profile_limit - ring_top)
+        return solver.solve(clipped, clearance_of(bz), ring_error=ring_of())
 
     evaluated = 0
     # The rigid limits only: the allowable tolerance answers the paper's question (a loaded
@@ -281,8 +309,9 @@ def allowable_for_yield(
         pz, bz = (fixed_zone, grade_zone) if feature == "bore" else (grade_zone, fixed_zone)
         fast = metrics(grade_zone)
         exact = solve(
-            drive, study.profile_modification + pz * unit.profile[rows], bz * unit.bore[rows] if bores else None
-        )
+            drive, floor_of(pz) + pz * unit.profile[rows], clearance_of(bz, rows),
+            ring_error=ring_of(rows),
+        )  # fmt: skip
         gaps = {}
         for name in ("fluctuation_percent", "lost_motion_arcmin"):
             difference = relative_difference(fast[name][rows], getattr(exact, name))

@@ -9,13 +9,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..model.kinematics import ARCMIN_PER_RAD
+from ..model.kinematics import ARCMIN_PER_RAD, pair_errors
 from ..model.loaded import solve_loaded, twist
 
 CURVE_POINTS = 24  # torques on each side of the twist curve, from the test torque's tenth to the rated
 
 
-def catalogue_view(study, profile_error: Sequence[float], bore_error: Sequence[float], sample: int, cell: dict) -> dict:
+def catalogue_view(
+    study, profile_error: Sequence[float], bore_error: Sequence[float], sample: int, cell: dict, ring_error=None
+) -> dict:
     """One drive's twist curve and pin loads, as plain numbers for ``summary.json``.
 
     The twist curve is the output angle against the output torque, input held, from
@@ -23,13 +25,16 @@ def catalogue_view(study, profile_error: Sequence[float], bore_error: Sequence[f
     the input angle where this drive's loaded lost motion is largest, with the
     catalogue's readings: lost motion between ``±T_test``, stiffness between ``T_r/2`` and
     ``T_r``. The pin loads are the ring-pin forces at ``T_r`` at the input angle of the
-    largest one.
+    largest one. ``bore_error`` holds each bore's clearance error with its output pin's
+    shortfall, ``ring_error`` the ring pins' shortfalls (or None) [mm].
     """
     drive, load = study.drive, study.load
-    delta = np.asarray(profile_error, dtype=float)
+    lobes = np.asarray(profile_error, dtype=float)
+    ring = None if ring_error is None else np.asarray(ring_error, dtype=float)[None, :]
+    delta = pair_errors(drive, lobes[None, :], ring)[0]  # the offset each pin meets on each lobe
     errors = np.asarray(bore_error, dtype=float)[None, :] if drive.output is not None else None
     clearance = errors[0] + drive.designed_bore_clearance if errors is not None else None
-    figures = solve_loaded(drive, delta[None, :], errors, load)
+    figures = solve_loaded(drive, lobes[None, :], errors, load, ring_error=ring)
     per_pitch = 4
     angles = np.arange(drive.ring_pins * per_pitch) * (2 * np.pi / (drive.ring_pins * per_pitch))
     test, rated = load.test_torque, load.rated_torque_nm

@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import statsmodels.formula.api as smf
@@ -50,7 +52,7 @@ def contributions(samples: pd.DataFrame, metric: str) -> dict | None:
 
 
 SOBOL_BASE = 1024  # base samples of the Sobol' design: BASE × (groups + 2) evaluations
-SOBOL_GROUPS = ("common profile part", "tooth-to-tooth part", "bores")
+SOBOL_GROUPS = ("common profile part", "tooth-to-tooth part", "bores", "ring pins", "output pins")
 FLUCTUATION_CAP = 2.0  # fluctuation above this many times its limit enters the variance at it (∞ included)
 
 
@@ -63,7 +65,8 @@ def sobol_contributions(
     loaded limits in whether a drive fails a limit.
 
     The inputs are the uniform variates the run's sampling maps into each zone (one for
-    the part common to the disc, one per tooth, one per bore), mapped the same way, so the
+    the part common to the disc, one per tooth, one per bore, one per toleranced ring pin
+    and output pin), mapped the same way, so the
     figures are those of the run's distribution. Each figure's variance: fluctuation
     (∞ taken as :data:`FLUCTUATION_CAP`), lost motion, and whether a drive fails a limit
     (the variance of a yield). None where nothing varies.
@@ -74,26 +77,39 @@ def sobol_contributions(
     drive = study.drive
     z1, bores = drive.z1, drive.output.output_pins if drive.output is not None else 0
     share = study.tooth_to_tooth
-    groups = [SOBOL_GROUPS[0], *[SOBOL_GROUPS[1]] * z1, *[SOBOL_GROUPS[2]] * bores]
+    rings = drive.ring_pins if study.ring_pin_fit is not None else 0
+    outputs = bores if study.output_pin_fit is not None else 0
+    groups = [SOBOL_GROUPS[0], *[SOBOL_GROUPS[1]] * z1, *[SOBOL_GROUPS[2]] * bores, *[SOBOL_GROUPS[3]] * rings,
+              *[SOBOL_GROUPS[4]] * outputs]  # fmt: skip
     problem = {"num_vars": len(groups), "names": [f"u{i}" for i in range(len(groups))],
                "bounds": [[0.0, 1.0]] * len(groups), "groups": groups}  # fmt: skip
     u = sample.sample(problem, base, calc_second_order=False, seed=study.seed)
     u = np.clip(u, 0.0, np.nextafter(1.0, 0.0))  # quantiles take [0, 1)
     pz, bz = study.zones(profile_grade, bore_grade)
     profile = (
-        study.profile_modification
+        study.profile_floor(profile_grade)
         + (1.0 - share) * pz * study.profile_distribution.quantile(u[:, :1])
         + share * pz * study.profile_distribution.quantile(u[:, 1 : 1 + z1])
     )
-    bore = bz * study.bore_distribution.quantile(u[:, 1 + z1 :]) if bores else None
-    result = solver.solve(np.minimum(profile, solver.profile_limit), bore)
+    first = 1 + z1 + bores
+    bore = None
+    if bores:
+        bore = study.bore_offset(bore_grade) + bz * study.bore_distribution.quantile(u[:, 1 + z1 : first])
+    ring = None
+    if rings:
+        low, high = study.ring_pin_range
+        ring = low + (high - low) * study.pin_distribution.quantile(u[:, first : first + rings])
+    if outputs:
+        low, high = study.output_pin_range
+        bore = bore + low + (high - low) * study.pin_distribution.quantile(u[:, first + rings :])
+    result = solver.solve(np.minimum(profile, solver.profile_limit), bore, ring_error=ring)
     cap = FLUCTUATION_CAP * study.limits.fluctuation_percent
     figures = {"fluctuation_percent": np.minimum(np.nan_to_num(result["fluctuation_percent"], nan=np.inf), cap)}
     if bores:
         figures["lost_motion_arcmin"] = result["lost_motion_arcmin"]
     if loaded is not None:  # every limit of a loaded study, the loaded ones too
         clipped = np.minimum(profile, loaded.profile_limit)
-        result = {**result, **loaded.solve(clipped, bore)}
+        result = {**result, **loaded.solve(clipped, bore, ring_error=ring)}
         figures["loaded_lost_motion_arcmin"] = result["loaded_lost_motion_arcmin"]
     failing = ~passes(study, pd.DataFrame({name: result[name] for name in limits_of(study)}))
     figures["fails_a_limit"] = failing.astype(float)
@@ -103,7 +119,11 @@ def sobol_contributions(
         if not np.all(np.isfinite(y)) or np.var(y) == 0:
             out[name] = None
             continue
-        indices = analyze.analyze(problem, y, calc_second_order=False, conf_level=0.95, seed=study.seed)
+        with warnings.catch_warnings():
+            # A group that moves nothing (output pins, for the fluctuation) leaves some
+            # bootstrap resamples constant: its index is 0, which SALib warns of.
+            warnings.filterwarnings("ignore", message="Constant values encountered", category=UserWarning)
+            indices = analyze.analyze(problem, y, calc_second_order=False, conf_level=0.95, seed=study.seed)
         out[name] = {
             group: {
                 "first": float(indices["S1"][k]), "first_conf": float(indices["S1_conf"][k]),

@@ -56,8 +56,10 @@ def analyse_run(study, cells: list[dict], samples: pd.DataFrame, chosen: dict | 
         name: contributions(samples, name) for name in ("fluctuation_percent", "lost_motion_arcmin") if name in samples
     }
 
+    # The uniform worst case of each grade: every lobe at its zone's far end, every ring pin at its thinnest.
+    thinnest = study.ring_pin_range[1]
     profile_sizes = [
-        study.profile_modification + z
+        study.profile_modification - (z / 2 if study.profile_centred else 0.0) + z + thinnest
         for z in _grade_span(study.profile_grades, lambda g: profile_zone_or_none(drive, g))
     ]
     profile_sizes = [d for d in profile_sizes if d < max_profile_error(drive)]
@@ -71,7 +73,7 @@ def analyse_run(study, cells: list[dict], samples: pd.DataFrame, chosen: dict | 
         surfaces["lost_motion"] = fit_lost_motion_surface(grid).as_dict()
         surfaces["paper"] = paper_surface(drive)
         if study.limits.lost_motion_arcmin is not None:
-            d = study.profile_modification + profile_zone(drive, cell["profile_grade"])
+            d = study.profile_floor(cell["profile_grade"]) + profile_zone(drive, cell["profile_grade"]) + thinnest
             try:
                 answer = allowable_bore(drive, d, lost_motion_arcmin=study.limits.lost_motion_arcmin, grid=grid)
                 allowable["bore"] = {**answer.as_dict(), "profile_grade": cell["profile_grade"]}

@@ -5,10 +5,14 @@ mechanism with a uniform bore clearance. Columns (units in the names):
 
 - ``z1`` and either the module form ``module_mm, addendum_factor, pin_factor`` or the
   direct form ``pin_circle_radius_mm, eccentricity_mm, pin_radius_mm``;
-- ``profile_error_mm``: inward offset of every lobe;
+- ``profile_error_mm``: inward offset of every lobe (negative: material added);
+- optionally ``ring_pin_error_mm``: how much every ring pin's radius falls short of
+  nominal (half its diameter's; negative: oversize), which the pins meet as that much
+  more profile offset (docs/model.md §2.3); the two together must not be negative;
 - optionally ``output_pins, output_pin_diameter_mm, bolt_circle_diameter_mm,
-  bore_diameter_mm`` (all four or none) and ``bore_error_mm`` (radial clearance of
-  every bore beyond nominal, default 0);
+  bore_diameter_mm`` (all four or none), ``bore_error_mm`` (radial clearance of
+  every bore beyond nominal, default 0) and ``output_pin_error_mm`` (how much every
+  output pin's radius falls short, added to its bore's clearance; together not negative);
 - optionally the load (docs/model.md §8): ``rated_torque_nm`` and ``face_width_mm``,
   with ``test_torque_nm`` (default 3 % of rated), ``contact_law`` (``hertz`` or
   ``linear``), ``contact_stiffness_n_per_mm`` (linear only), ``youngs_modulus_mpa`` and
@@ -36,7 +40,7 @@ from .drive_keys import DRIVE_KEYS, LOAD_KEYS, MECHANISM, read_drive, read_load
 from .files import atomic_write, output_path
 from .text import ENCODING, decimal
 
-KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", *LOAD_KEYS)
+KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", "ring_pin_error_mm", "output_pin_error_mm", *LOAD_KEYS)
 RESULTS = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
 
 
@@ -51,8 +55,8 @@ class Case:
     line: int
     values: dict[str, str]
     drive: Drive
-    profile_error: float
-    bore_error: float
+    profile_error: float  # with the ring pins' shortfall: the offset every pin meets (docs/model.md §2.3)
+    bore_error: float  # with the output pins' shortfall: each bore's radial clearance beyond nominal
     load: Load | None = None
 
 
@@ -111,8 +115,17 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
     output = drive.output
 
     profile_error = _number(path, line, "profile_error_mm", need("profile_error_mm"))
-    if profile_error < 0:
-        raise CaseError(f"{path}:{line}: column profile_error_mm: must not be negative, got {profile_error:g}")
+    ring = _number(path, line, "ring_pin_error_mm", given["ring_pin_error_mm"]) if "ring_pin_error_mm" in given else 0.0
+    if profile_error + ring < 0:
+        column = "ring_pin_error_mm" if ring < 0 <= profile_error else "profile_error_mm"
+        other = "profile_error_mm" if column == "ring_pin_error_mm" else "ring_pin_error_mm"
+        raised = f"with {other} " if "ring_pin_error_mm" in given else ""
+        raise CaseError(
+            f"{path}:{line}: column {column}: {raised}must not be negative, got {profile_error + ring:g}: "
+            "material added beyond what thinner ring pins make room for stands into the pins (the disc cannot be "
+            "assembled)"
+        )
+    profile_error += ring
     if profile_error >= max_profile_error(drive):
         raise CaseError(
             f"{path}:{line}: column profile_error_mm: {profile_error:g} mm is not small against the "
@@ -125,8 +138,18 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
                 f"{path}:{line}: column bore_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
             )
         bore_error = _number(path, line, "bore_error_mm", given["bore_error_mm"])
-        if bore_error < 0:
-            raise CaseError(f"{path}:{line}: column bore_error_mm: must not be negative, got {bore_error:g}")
+    if "output_pin_error_mm" in given:
+        if output is None:
+            raise CaseError(
+                f"{path}:{line}: column output_pin_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
+            )
+        bore_error += _number(path, line, "output_pin_error_mm", given["output_pin_error_mm"])
+    if bore_error < 0:
+        column = "bore_error_mm" if "bore_error_mm" in given else "output_pin_error_mm"
+        raise CaseError(
+            f"{path}:{line}: column {column}: the bore's clearance with its pin's must not be negative, got "
+            f"{bore_error:g}: a bore tighter than d_cs + 2e cannot let its pin orbit"
+        )
     return Case(line, dict(row), drive, profile_error, bore_error, read_load(_Row(path, line, given)))
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..mc.chunks import ERRORS
+from ..mc.chunks import ERRORS, PIN_ERRORS
 from .files import atomic_write
 
 CHECKPOINT_KEY = b"montecarlo"  # the Parquet metadata naming a checkpoint's run and chunk
@@ -29,8 +29,9 @@ def write_samples(path: Path, frame: pd.DataFrame, stamp: dict | None = None) ->
     than from a list of arrays."""
     import pyarrow as pa
 
-    table = pa.Table.from_pandas(frame.drop(columns=list(ERRORS)), preserve_index=False)
-    for name in ERRORS:  # back in the frame's column order
+    lists = [name for name in (*ERRORS, *PIN_ERRORS) if name in frame.columns]
+    table = pa.Table.from_pandas(frame.drop(columns=lists), preserve_index=False)
+    for name in lists:  # back in the frame's column order
         values = np.stack(frame[name].to_numpy()) if len(frame) else np.empty((0, 0))
         width = values.shape[1]
         column = (

@@ -63,11 +63,21 @@ def outline(drive: Drive, offset: float, chord: float) -> tuple[np.ndarray, np.n
     return xy, theta
 
 
-def check_zones(drive: Drive, modification: float, grade: int | str, bore_grade: int | str | None) -> None:
+def check_zones(
+    drive: Drive, modification: float, grade: int | str, bore_grade: int | str | None, centred: bool = False
+) -> None:
     """Refuse a grade whose zone the model does not take (as a study's grades are refused):
-    a profile zone not small against the eccentricity, a bore zone of half of it or more."""
+    a profile zone not small against the eccentricity, a bore zone of half of it or more.
+    ``centred``: the zone is centred on the designed profile (docs/model.md §6.6)."""
     limit = max_profile_error(drive)
     zone = profile_zone(drive, grade)
+    if centred:
+        modification -= zone / 2  # the zone's outer limit
+    if modification < 0:
+        raise InputError(
+            f"--grade: a centred {grade_name(grade)} zone adds {-modification * 1000:g} µm of material beyond what the "
+            "designed modification makes room for"
+        )
     if modification + zone >= limit:
         raise InputError(
             f"--grade: {grade_name(grade)} allows {zone * 1000:g} µm of profile error, not small against the "
@@ -92,15 +102,21 @@ def check_zones(drive: Drive, modification: float, grade: int | str, bore_grade:
 
 def write_profile(
     drive: Drive, modification: float, grade: int | str, bore_grade: int | str | None, target: Path,
-    chord: float = DEFAULT_CHORD_UM / 1000.0, title: str = "",
+    chord: float = DEFAULT_CHORD_UM / 1000.0, title: str = "", centred: bool = False, bore_offset: float = 0.0,
 ) -> dict:  # fmt: skip
     """Write ``target`` (DXF) and the same drawing as SVG beside it (``.svg``); returns what
-    was drawn: points of each curve, the zones [mm] and the file paths."""
+    was drawn: points of each curve, the zones [mm] and the file paths.
+
+    The profile zone runs from the designed profile ``zone`` further in, or, ``centred``,
+    half of it either side; the bores' zone starts ``bore_offset`` [mm] (radial, half the
+    class's lower deviation) beyond the designed bore (docs/model.md §6.6)."""
     import ezdxf
 
     profile, _ = outline(drive, modification, chord)
     zone = profile_zone(drive, grade)
-    inner, _ = outline(drive, modification + zone, chord)
+    low = modification - zone / 2 if centred else modification
+    inner, _ = outline(drive, low + zone, chord)
+    limits = [inner] + ([outline(drive, low, chord)[0]] if centred else [])
     doc = ezdxf.new("R2010", setup=True)
     doc.header["$INSUNITS"] = 4  # millimetres
     doc.header["$MEASUREMENT"] = 1  # metric
@@ -108,7 +124,8 @@ def write_profile(
         doc.layers.add(name, color=colour)
     msp = doc.modelspace()
     msp.add_lwpolyline(profile.tolist(), close=True, dxfattribs={"layer": "PROFILE"})
-    msp.add_lwpolyline(inner.tolist(), close=True, dxfattribs={"layer": "PROFILE_ZONE"})
+    for limit in limits:
+        msp.add_lwpolyline(limit.tolist(), close=True, dxfattribs={"layer": "PROFILE_ZONE"})
     circles = []
     if drive.output is not None:
         out = drive.output
@@ -117,8 +134,12 @@ def write_profile(
         for beta in out.bore_angles:
             centre = (radius * math.cos(beta), radius * math.sin(beta))
             msp.add_circle(centre, out.bore_diameter / 2, dxfattribs={"layer": "BORES"})
-            msp.add_circle(centre, out.bore_diameter / 2 + clearance, dxfattribs={"layer": "BORES_ZONE"})
-            circles.append((centre, out.bore_diameter / 2, out.bore_diameter / 2 + clearance))
+            zone_radii = [out.bore_diameter / 2 + bore_offset + clearance]
+            if bore_offset != 0.0:
+                zone_radii.append(out.bore_diameter / 2 + bore_offset)
+            for r in zone_radii:
+                msp.add_circle(centre, r, dxfattribs={"layer": "BORES_ZONE"})
+            circles.append((centre, out.bore_diameter / 2, zone_radii))
     else:
         clearance = None
     mark = drive.pin_radius
@@ -127,9 +148,10 @@ def write_profile(
     msp.add_line((0.0, -mark), (0.0, mark), dxfattribs={"layer": "CENTRE"})
     atomic_write(target, lambda p: doc.saveas(p))
     svg = target.with_suffix(".svg")
-    write_text(svg, _svg(drive, profile, inner, circles, title, grade))
+    write_text(svg, _svg(drive, profile, limits, circles, title, grade))
     return {"profile_points": len(profile), "zone_points": len(inner), "profile_zone_mm": zone,
-            "bore_zone_mm": clearance, "dxf": target, "svg": svg}  # fmt: skip
+            "bore_zone_mm": clearance, "centred": centred, "bore_offset_mm": bore_offset, "dxf": target,
+            "svg": svg}  # fmt: skip
 
 
 def _printable(text: str) -> str:
@@ -137,7 +159,7 @@ def _printable(text: str) -> str:
     return "".join(c if c in "\t\n" or ord(c) >= 32 else " " for c in text)
 
 
-def _svg(drive: Drive, profile: np.ndarray, inner: np.ndarray, circles: list, title: str, grade) -> str:
+def _svg(drive: Drive, profile: np.ndarray, limits: list, circles: list, title: str, grade) -> str:
     """An SVG of the same drawing, y up, in millimetres."""
     extent = drive.pin_circle_radius + drive.eccentricity
     size = 2 * extent
@@ -151,15 +173,16 @@ def _svg(drive: Drive, profile: np.ndarray, inner: np.ndarray, circles: list, ti
         f'viewBox="{-extent:.3f} {-extent:.3f} {size:.3f} {size:.3f}">',
         f"<title>{escape(_printable(title))} — disc profile, {grade_name(grade)} zone</title>",
         f'<path d="{path(profile)}" fill="none" stroke="black" stroke-width="0.05"/>',
-        f'<path d="{path(inner)}" fill="none" stroke="red" stroke-width="0.03"/>',
+        *(f'<path d="{path(limit)}" fill="none" stroke="red" stroke-width="0.03"/>' for limit in limits),
     ]
-    for (x, y), designed, largest in circles:
+    for (x, y), designed, zone_radii in circles:
         parts.append(
             f'<circle cx="{x:.6f}" cy="{-y:.6f}" r="{designed:.6f}" fill="none" stroke="black" stroke-width="0.05"/>'
         )
-        parts.append(
-            f'<circle cx="{x:.6f}" cy="{-y:.6f}" r="{largest:.6f}" fill="none" stroke="red" stroke-width="0.03"/>'
-        )
+        for r in zone_radii:
+            parts.append(
+                f'<circle cx="{x:.6f}" cy="{-y:.6f}" r="{r:.6f}" fill="none" stroke="red" stroke-width="0.03"/>'
+            )
     mark = drive.pin_radius
     parts.append(f'<path d="M{-mark},0H{mark}M0,{-mark}V{mark}" stroke="green" stroke-width="0.05"/>')
     parts.append("</svg>")

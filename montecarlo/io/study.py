@@ -9,7 +9,11 @@ and what is wrong. Tables and keys::
                   eccentricity_mm, pin_radius_mm); output_pins, output_pin_diameter_mm,
                   bolt_circle_diameter_mm, bore_diameter_mm; profile_modification_mm
     [tolerances]  profile_grades, bore_grades, distribution, cp, cpk, tooth_to_tooth,
-                  bore_distribution, empirical_profile, empirical_bore
+                  bore_distribution, empirical_profile, empirical_bore; bore_fit ("H{grade}",
+                  or a grade: "H7"), output_pin_fit ("g6"), ring_pin_fit ("h5"),
+                  pin_distribution (ISO 286 classes, docs/model.md §2.3); profile_zone
+                  ("removed": [0, δ_max] beyond the designed profile, the paper's; or
+                  "centred" on it: material added or removed, ±δ_max/2)
     [load]        rated_torque_nm, face_width_mm, test_torque_nm, contact_law,
                   contact_stiffness_n_per_mm, youngs_modulus_mpa, poisson_ratio (optional:
                   the loaded drive, docs/model.md §8)
@@ -31,6 +35,7 @@ from pathlib import Path
 from ..errors import StudyError
 from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
 from ..mc.study import MAX_COST, MAX_SAMPLES, Limits, Study, default_cost, samples_problem
+from ..model.fits import parse_class
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
 from ..model.loaded import LoadError, check_load
@@ -49,7 +54,8 @@ KEYS = {
     },
     "tolerances": {
         "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
-        "empirical_profile", "empirical_bore", "sampling",
+        "empirical_profile", "empirical_bore", "sampling", "bore_fit", "output_pin_fit", "ring_pin_fit",
+        "pin_distribution", "profile_zone",
     },
     "load": set(LOAD_KEYS),
     "limits": {
@@ -59,7 +65,7 @@ KEYS = {
     "cost": {"profile", "bore"},
 }  # fmt: skip
 LOADED_LIMITS = ("loaded_lost_motion_arcmin", "torsional_stiffness_nm_per_arcmin", "loaded_te_pp_arcsec")
-_REQUIRED = {"study": ("name", "seed", "samples"), "drive": ("z1",), "tolerances": ("profile_grades", "bore_grades")}
+_REQUIRED = {"study": ("name", "seed", "samples"), "drive": ("z1",), "tolerances": ("profile_grades",)}
 
 
 class _Reader:
@@ -204,7 +210,26 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
 
     tol = data["tolerances"]
     profile_grades = reader.grades(tol, "tolerances", "profile_grades")
-    bore_grades = reader.grades(tol, "tolerances", "bore_grades")
+    placement = tol.get("profile_zone", "removed")
+    if placement not in ("removed", "centred"):
+        raise reader.fail(
+            "tolerances.profile_zone",
+            f'must be "removed" (material removed only, [0, δ_max]) or "centred" (added or removed, ±δ_max/2 '
+            f"about the designed profile), got {placement!r}",
+        )
+    bore_letter, fixed_grade = _bore_fit(reader, tol)
+    if "bore_grades" in tol:
+        bore_grades = reader.grades(tol, "tolerances", "bore_grades")
+        if fixed_grade is not None and bore_grades != (fixed_grade,):
+            raise reader.fail(
+                "tolerances.bore_fit",
+                f"{tol['bore_fit']!r} fixes the bores at IT{fixed_grade}, but bore_grades sweeps "
+                f'{", ".join(f"IT{g}" for g in bore_grades)}: write bore_fit = "{bore_letter}{{grade}}" to sweep',
+            )
+    elif fixed_grade is not None:
+        bore_grades = (fixed_grade,)
+    else:
+        raise reader.fail("tolerances.bore_grades", 'missing (or give the bores\' class, bore_fit = "H7")')
     for grade in profile_grades:
         try:
             zone = profile_zone(drive, grade)
@@ -228,6 +253,14 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
                     f"IT{grade} allows {zone * 1000:g} µm of bore clearance, not small against the eccentricity "
                     f"{drive.eccentricity:g} mm (the model needs less than half of it)",
                 )
+    output_pin_fit = _pin_fit(reader, tol, "output_pin_fit")
+    ring_pin_fit = _pin_fit(reader, tol, "ring_pin_fit")
+    if output_pin_fit is not None and drive.output is None:
+        raise reader.fail("tolerances.output_pin_fit", "needs the output mechanism in [drive] (output_pins, ...)")
+    if "bore_fit" in tol and drive.output is None:
+        raise reader.fail("tolerances.bore_fit", "needs the output mechanism in [drive] (output_pins, ...)")
+    if "pin_distribution" in tol and output_pin_fit is None and ring_pin_fit is None:
+        raise reader.fail("tolerances.pin_distribution", "needs a toleranced pin: ring_pin_fit or output_pin_fit")
     profile_distribution = _distribution(reader, tol, "distribution", "empirical_profile", path)
     bore_distribution = _distribution(reader, tol, "bore_distribution", "empirical_bore", path, tol.get("distribution"))
     share = reader.number(tol, "tolerances", "tooth_to_tooth", positive=False, default=1.0)
@@ -285,14 +318,120 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     cost = data.get("cost", {})
     profile_cost = _costs(reader, cost, "profile", profile_grades)
     bore_cost = _costs(reader, cost, "bore", bore_grades)
-    return Study(
+    if tol.get("pin_distribution") == "empirical":
+        raise reader.fail("tolerances.pin_distribution", "must be uniform, normal or worst (no measured pins yet)")
+    common = tol.get("distribution")
+    pin_distribution = _distribution(
+        reader, tol, "pin_distribution", "", path, common if common != "empirical" else "uniform"
+    )
+    study = Study(
         path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
         profile_distribution=profile_distribution, bore_distribution=bore_distribution, tooth_to_tooth=share,
         limits=Limits(fluctuation, lost_motion, target, confidence, **loaded_limits), profile_cost=profile_cost,
         bore_cost=bore_cost, load=load,
         sampling=sampling, overrides=tuple(overrides), until_decided=until_decided, max_samples=max_samples,
+        bore_fit=bore_letter, output_pin_fit=output_pin_fit, ring_pin_fit=ring_pin_fit,
+        pin_distribution=pin_distribution, profile_centred=placement == "centred",
     )  # fmt: skip
+    _check_fits(reader, study)
+    return study
+
+
+def _bore_fit(reader: _Reader, table: dict) -> tuple[str, int | None]:
+    """``bore_fit``: a hole's fundamental-deviation letter with ``{grade}`` (swept by
+    ``bore_grades``) or with a grade of its own; default ``"H{grade}"``."""
+    text = table.get("bore_fit", "H{grade}")
+    if not isinstance(text, str):
+        raise reader.fail("tolerances.bore_fit", f'must be text such as "H{{grade}}" or "H7", got {text!r}')
+    letter = text.strip()
+    swept = letter.endswith("{grade}")
+    if swept:
+        letter = letter[: -len("{grade}")]
+    try:
+        tc = parse_class(letter + ("7" if swept else ""))
+    except ToleranceError as error:
+        raise reader.fail("tolerances.bore_fit", str(error)) from None
+    if tc.kind != "hole":
+        raise reader.fail("tolerances.bore_fit", f"{text!r} is a shaft's class: a bore is a hole (upper case, 'H7')")
+    if swept:
+        return tc.letter, None
+    if tc.grade in ("01", "0"):
+        raise reader.fail("tolerances.bore_fit", f"IT{tc.grade} is not supported here; use IT1 to IT18")
+    return tc.letter, int(tc.grade)
+
+
+def _pin_fit(reader: _Reader, table: dict, key: str) -> str | None:
+    """A pin's tolerance class (a shaft's: ``"g6"``, ``"h5"``), or None."""
+    if key not in table:
+        return None
+    text = table[key]
+    try:
+        tc = parse_class(text)
+    except ToleranceError as error:
+        raise reader.fail(f"tolerances.{key}", str(error)) from None
+    if tc.kind != "shaft":
+        raise reader.fail(f"tolerances.{key}", f"{text!r} is a hole's class: a pin is a shaft (lower case, 'g6')")
+    return str(tc)
+
+
+def _check_fits(reader: _Reader, study: Study) -> None:
+    """The fits' zones against what the model can turn: no bore tighter than its pin
+    beyond nominal, no ring pin standing into a disc cut to size, nothing large."""
+    drive = study.drive
+    if study.profile_centred:
+        coarsest = max(study.profile_grades, key=lambda g: profile_zone(drive, g))
+        if study.profile_floor(coarsest) < 0:
+            half = profile_zone(drive, coarsest) / 2
+            raise reader.fail(
+                "tolerances.profile_zone",
+                f"a centred IT{coarsest} zone adds up to {half * 1000:g} µm of material to the designed profile, which "
+                f"would stand into the pins: set drive.profile_modification_mm to at least {half:g}",
+            )
+    try:
+        ring_low, _ = study.ring_pin_range
+    except ToleranceError as error:
+        size = 2 * drive.pin_radius
+        raise reader.fail("tolerances.ring_pin_fit", f"{error} (the ring pins' diameter, {size:g} mm)") from None
+    if min(study.profile_floor(g) for g in study.profile_grades) + ring_low < 0:
+        raise reader.fail(
+            "tolerances.ring_pin_fit",
+            f"{study.ring_pin_fit} lets a ring pin be {-ring_low * 2000:g} µm over its diameter: it would stand into a "
+            f"disc cut to size; a designed profile_modification_mm of at least {-ring_low:g} makes room",
+        )
+    if study.profile_limit >= max_profile_error(drive):
+        raise reader.fail(
+            "tolerances.ring_pin_fit",
+            f"with the profile zone it allows {study.profile_limit * 1000:g} µm, not small against the eccentricity "
+            f"{drive.eccentricity:g} mm (the model needs less than half of it)",
+        )
+    if drive.output is None:
+        return
+    try:
+        out_low, _ = study.output_pin_range
+    except ToleranceError as error:
+        raise reader.fail(
+            "tolerances.output_pin_fit", f"{error} (the output pins' diameter, {drive.output.output_pin_diameter:g} mm)"
+        ) from None
+    for grade in study.bore_grades:
+        try:
+            low = study.bore_offset(grade)
+        except ToleranceError as error:
+            size = drive.output.bore_diameter
+            raise reader.fail("tolerances.bore_fit", f"{error} (the bores' diameter, {size:g} mm)") from None
+        if low + out_low < 0:
+            pins = f" with {study.output_pin_fit} pins" if study.output_pin_fit else ""
+            raise reader.fail(
+                "tolerances.bore_fit" if low < 0 else "tolerances.output_pin_fit",
+                f"{study.bore_fit}{grade} bores{pins} can be {-(low + out_low) * 2000:g} µm tighter than "
+                f"d_cs + 2e: such a pin cannot orbit in its bore; choose a looser fit",
+            )
+    if study.clearance_limit >= drive.eccentricity / 2:
+        raise reader.fail(
+            "tolerances.bore_fit",
+            f"the bores' clearance can reach {study.clearance_limit * 1000:g} µm, not small against the eccentricity "
+            f"{drive.eccentricity:g} mm (the model needs less than half of it)",
+        )
 
 
 def _drive(reader: _Reader, table: dict) -> Drive:

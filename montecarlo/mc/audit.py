@@ -133,8 +133,11 @@ def compared_of(study: Study) -> tuple[str, ...]:
     return COMPARED + (LOADED if study.load is not None else ())
 
 
-def solve_exactly(study: Study, profile: np.ndarray, bore: np.ndarray | None) -> dict[str, np.ndarray]:
-    """The exact solver's figures of samples ``(S, z1)`` and bore errors ``(S, N_cs)`` [mm];
+def solve_exactly(
+    study: Study, profile: np.ndarray, bore: np.ndarray | None, ring: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """The exact solver's figures of samples ``(S, z1)``, bore errors ``(S, N_cs)`` and ring
+    pins' shortfalls ``(S, N)`` or None [mm] (:func:`montecarlo.mc.chunks.solver_errors`);
     in a loaded study also the loaded reference's (:func:`montecarlo.model.loaded.solve_loaded`).
 
     A sample the exact solver cannot solve gets NaN figures and ``solved`` False
@@ -142,9 +145,9 @@ def solve_exactly(study: Study, profile: np.ndarray, bore: np.ndarray | None) ->
     figures; the rest of the batch is not lost. A sample the loaded reference refuses (a
     contact loaded past the line-contact formula) gets NaN loaded figures.
     """
-    result = solve_or_nan(study.drive, profile, bore, COMPARED)
+    result = solve_or_nan(study.drive, profile, bore, COMPARED, ring)
     if study.load is not None:
-        loaded = solve_loaded_or_nan(study.drive, profile, bore, study.load)
+        loaded = solve_loaded_or_nan(study.drive, profile, bore, study.load, ring_error=ring)
         result.update(loaded)
     return result
 

@@ -21,7 +21,7 @@ from ..fast.solver import FastSolver
 from ..model.kinematics import solve_or_nan
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import solve_loaded_or_nan
-from .sampling import BLOCK, block_generator, draw_block
+from .sampling import BLOCK, block_generator, draw_block, draw_pins, pin_generator
 from .study import Study
 from .yields import passes
 
@@ -74,8 +74,7 @@ def extend(combination: tuple[int, int], have: int, want: int, chunk_samples: in
 
 def fast_solver(study: Study) -> FastSolver:
     """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
-    bore = max(study.zones(pg, bg)[1] for pg in study.profile_grades for bg in study.bore_grades)
-    return FastSolver(study.drive, study.profile_limit, bore_limit=bore)
+    return FastSolver(study.drive, study.profile_limit, bore_limit=study.clearance_limit)
 
 
 def metrics_of(study: Study) -> tuple[str, ...]:
@@ -100,7 +99,9 @@ def run_chunk(
     samples : pandas.DataFrame
         One row per sample: ``sample`` (id within its combination), the grades, the
         sampled ``profile_error_mm`` (z1 values, lobe order) and ``bore_error_mm`` (one
-        per bore, bore order), the metrics, ``exact`` (solved by the exact solver) and
+        per bore, bore order), with toleranced pins ``ring_pin_error_mm`` (one per ring
+        pin) and ``output_pin_error_mm`` (one per output pin: how much each pin's radius
+        falls short, :func:`solver_errors`), the metrics, ``exact`` (solved by the exact solver) and
         ``passed``; a loaded study's loaded figures and ``loaded_exact`` (by the reference).
     info : dict
         ``fallback``: samples the fast solver handed to the exact solver
@@ -112,35 +113,52 @@ def run_chunk(
     drive = study.drive
     profile_zone, bore_zone = study.zones(chunk.profile_grade, chunk.bore_grade)
     bores = drive.output.output_pins if drive.output is not None else 0
-    profiles, bore_errors, ids = [], [], []
+    profiles, bore_errors, rings, outputs, ids = [], [], [], [], []
+    wanted = error_columns(study)
+    ring_range = study.ring_pin_range if "ring_pin_error_mm" in wanted else None
+    output_range = study.output_pin_range if "output_pin_error_mm" in wanted else None
+    offset = study.bore_offset(chunk.bore_grade)
     for block in range(chunk.first, chunk.first + chunk.blocks):
         generator = block_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block)
         errors = draw_block(
             generator, BLOCK, drive.z1, bores, profile_zone, bore_zone, study.profile_distribution,
-            study.bore_distribution, study.tooth_to_tooth, study.profile_modification, study.sampling,
+            study.bore_distribution, study.tooth_to_tooth, study.profile_floor(chunk.profile_grade), study.sampling,
         )  # fmt: skip
         profiles.append(errors.profile)
-        bore_errors.append(errors.bore)
+        bore_errors.append(errors.bore + offset)
+        if study.pins_toleranced:
+            pins = draw_pins(
+                pin_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block), BLOCK, drive.ring_pins,
+                bores, ring_range, output_range, study.pin_distribution,
+            )  # fmt: skip
+            rings.append(pins.ring)
+            outputs.append(pins.output)
         ids.append(block * BLOCK + np.arange(BLOCK))
     profile = np.concatenate(profiles)[: chunk.samples]
     bore_error = np.concatenate(bore_errors)[: chunk.samples]
     sample = np.concatenate(ids)[: chunk.samples]
+    drawn = {"profile_error_mm": list(profile), "bore_error_mm": list(bore_error)}
+    if ring_range is not None:
+        drawn["ring_pin_error_mm"] = list(np.concatenate(rings)[: chunk.samples])
+    if output_range is not None:
+        drawn["output_pin_error_mm"] = list(np.concatenate(outputs)[: chunk.samples])
+    _, clearance, ring = solver_errors(study, pd.DataFrame(drawn))
+    bore = clearance if bores else None
 
     if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
         # A sample the exact solver cannot solve has NaN figures: it fails every limit.
-        result = solve_or_nan(drive, profile, bore_error if bores else None, METRICS)
+        result = solve_or_nan(drive, profile, bore, METRICS, ring)
         result["exact"] = np.ones(chunk.samples, bool)
     else:
-        result = _solve_in_batches(solver, profile, bore_error if bores else None)
+        result = _solve_in_batches(solver, profile, bore, ring)
     columns = {name: result[name] for name in METRICS}
     info = {"fallback": int(np.count_nonzero(result["exact"]))}
     if study.load is not None:
-        bore = bore_error if bores else None
         if loaded is not None:
-            figures = _solve_in_batches(loaded, profile, bore)
+            figures = _solve_in_batches(loaded, profile, bore, ring)
         else:  # every sample through the reference (``montecarlo run --solver exact``); NaN: fails every limit
             figures = {
-                **solve_loaded_or_nan(drive, profile, bore, study.load),
+                **solve_loaded_or_nan(drive, profile, bore, study.load, ring_error=ring),
                 "loaded_exact": np.ones(len(profile), bool),
             }
         columns.update({name: figures[name] for name in LOADED})
@@ -150,8 +168,7 @@ def run_chunk(
             "sample": sample,
             "profile_grade": chunk.profile_grade,
             "bore_grade": chunk.bore_grade,
-            "profile_error_mm": list(profile),
-            "bore_error_mm": list(bore_error),
+            **drawn,
             **columns,
             "exact": result["exact"],
             **({"loaded_exact": figures["loaded_exact"]} if study.load is not None else {}),
@@ -161,14 +178,52 @@ def run_chunk(
     return frame, info
 
 
-def _solve_in_batches(solver: FastSolver | LoadedSolver, profile: np.ndarray, bore_error: np.ndarray | None) -> dict:
+def _solve_in_batches(
+    solver: FastSolver | LoadedSolver,
+    profile: np.ndarray,
+    bore_error: np.ndarray | None,
+    ring: np.ndarray | None = None,
+) -> dict:
     """A fast solver (rigid or loaded) over ``SOLVE_BATCH`` samples at a time, so that a chunk's memory stays
     bounded whatever its size. Samples are solved independently: batching changes nothing."""
+
+    def part(array: np.ndarray | None, i: int) -> np.ndarray | None:
+        return None if array is None else array[i : i + SOLVE_BATCH]
+
     parts = [
-        solver.solve(profile[i : i + SOLVE_BATCH], None if bore_error is None else bore_error[i : i + SOLVE_BATCH])
+        solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i))
         for i in range(0, len(profile), SOLVE_BATCH)
     ]
     return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
 
 
 ERRORS = ("profile_error_mm", "bore_error_mm")
+"""The sampled errors every sample's row holds (lists: one value per lobe, per bore)."""
+PIN_ERRORS = ("ring_pin_error_mm", "output_pin_error_mm")
+"""And a study with toleranced pins (:func:`error_columns`)."""
+
+
+def error_columns(study: Study) -> tuple[str, ...]:
+    """The sampled-error columns of a study's samples."""
+    extra = ("ring_pin_error_mm",) if study.ring_pin_fit is not None else ()
+    if study.output_pin_fit is not None and study.drive.output is not None:
+        extra += ("output_pin_error_mm",)
+    return ERRORS + extra
+
+
+def solver_errors(study: Study, frame: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """What the solvers take from samples' rows: the profile errors ``(S, z1)``, each
+    bore's radial clearance error with its output pin's shortfall added ``(S, N_cs)``
+    (docs/model.md §2.3; zeros without an output mechanism) and the ring pins'
+    shortfalls ``(S, N)`` (None where the study does not tolerance them) [mm]."""
+
+    def stacked(name: str, width: int) -> np.ndarray:
+        return np.stack(frame[name].to_numpy()) if len(frame) else np.empty((0, width))
+
+    profile = stacked("profile_error_mm", study.drive.z1)
+    bores = study.drive.output.output_pins if study.drive.output is not None else 0
+    bore = stacked("bore_error_mm", bores)
+    if "output_pin_error_mm" in frame.columns:
+        bore = bore + stacked("output_pin_error_mm", bores)
+    ring = stacked("ring_pin_error_mm", study.drive.ring_pins) if "ring_pin_error_mm" in frame.columns else None
+    return profile, bore, ring

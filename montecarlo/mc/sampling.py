@@ -95,6 +95,48 @@ def block_generator(seed: int, profile_grade: int | str, bore_grade: int | str, 
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
 
 
+def pin_generator(seed: int, profile_grade: int | str, bore_grade: int | str, block: int) -> np.random.Generator:
+    """The generator of one block's pin diameters (ring pins, output pins): a stream of its
+    own beside the block's profile and bore errors, so that a study without toleranced
+    pins draws what it always drew."""
+    key = (GRADES.index(grade_name(profile_grade)[2:]), GRADES.index(grade_name(bore_grade)[2:]), int(block), 1)
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
+
+
+@dataclass(frozen=True)
+class Pins:
+    """Sampled pins of one block: how much each ring pin's radius ``(S, N)`` and each output
+    pin's ``(S, N_cs)`` falls short of nominal [mm] (None where the study does not tolerance them)."""
+
+    ring: np.ndarray | None
+    output: np.ndarray | None
+
+
+def draw_pins(
+    generator: np.random.Generator,
+    samples: int,
+    ring_pins: int,
+    output_pins: int,
+    ring_range: tuple[float, float] | None,
+    output_range: tuple[float, float] | None,
+    distribution: Distribution,
+) -> Pins:
+    """One block's pin diameters: every pin's radius shortfall drawn in its range
+    ``(least, most)`` [mm] (None: not toleranced), as a fraction of the range from
+    ``distribution`` (upper end: the thinner pin, the cautious side)."""
+    ring_count = ring_pins if ring_range is not None else 0
+    out_count = output_pins if output_range is not None else 0
+    u = generator.random((samples, ring_count + out_count))
+    ring = output = None
+    if ring_range is not None:
+        low, high = ring_range
+        ring = low + (high - low) * distribution.quantile(u[:, :ring_count])
+    if output_range is not None:
+        low, high = output_range
+        output = low + (high - low) * distribution.quantile(u[:, ring_count:])
+    return Pins(ring, output)
+
+
 def audit_generator(seed: int) -> np.random.Generator:
     """The generator of the run-time audit's random samples (:mod:`montecarlo.mc.audit`): a
     stream of the study's seed apart from every block's."""

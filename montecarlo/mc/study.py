@@ -9,12 +9,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import StudyError
+from ..model.fits import limit_deviations
 from ..model.geometry import Drive
 from ..model.loaded import Load
 from ..model.tolerances import bore_zone, grade_name, profile_zone
 from .sampling import BLOCK, Distribution
 
 MAX_SAMPLES = 10_000_000
+UNIFORM = Distribution()
 
 
 MAX_COST = 1e9  # a relative cost; sums and quotes of such numbers stay finite
@@ -92,6 +94,11 @@ class Study:
     until_decided: bool = False  # adaptive: undecided combinations get more samples, up to max_samples
     max_samples: int | None = None  # the cap per combination (default ADAPTIVE_CAP × samples)
     load: Load | None = None  # the loaded drive's torques and contacts (docs/model.md §8), or rigid only
+    bore_fit: str = "H"  # the bores' fundamental-deviation letter (ISO 286), their grade swept: "H" = [0, IT]
+    output_pin_fit: str | None = None  # the output pins' tolerance class ("g6"), or pins at nominal
+    ring_pin_fit: str | None = None  # the ring pins' tolerance class ("h5"), or pins at nominal
+    pin_distribution: Distribution = UNIFORM  # of the pins' diameters over their zones
+    profile_centred: bool = False  # the profile zone centred on the designed profile (material added or removed)
 
     @property
     def digest(self) -> str:
@@ -101,14 +108,72 @@ class Study:
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
     def zones(self, profile_grade: int, bore_grade: int) -> tuple[float, float]:
-        """``(δ_max, Δd_max)`` of a grade combination [mm]."""
+        """``(δ_max, Δd_max)`` of a grade combination [mm]: the zones' widths (the bores'
+        from :meth:`bore_offset`)."""
         bore = bore_zone(self.drive, bore_grade) if self.drive.output is not None else 0.0
         return profile_zone(self.drive, profile_grade), bore
 
+    def profile_floor(self, profile_grade: int) -> float:
+        """The least profile offset of a grade [mm]: the designed modification, less half
+        the zone where it is centred on the designed profile (material added or removed)."""
+        return self.profile_modification - (profile_zone(self.drive, profile_grade) / 2 if self.profile_centred else 0)
+
+    def bore_offset(self, bore_grade: int) -> float:
+        """The bores' smallest radial clearance error at a grade: half the fit's lower
+        deviation (0 for ``H``) [mm]."""
+        if self.drive.output is None or self.bore_fit == "H":
+            return 0.0
+        return limit_deviations(f"{self.bore_fit}{bore_grade}", self.drive.output.bore_diameter)[0] / 2
+
+    def bore_offset_at(self, width: float, bore_grade: int) -> float:
+        """:meth:`bore_offset` for a bore zone ``width`` [mm] between grades (the allowable
+        tolerance's bisection): ``D``–``H`` place the zone by their lower deviation, the
+        same at every grade; ``JS`` centre it; ``K``–``P`` hang it below their upper
+        deviation, here that of ``bore_grade``."""
+        if self.drive.output is None or self.bore_fit == "H":
+            return 0.0
+        if self.bore_fit == "JS":
+            return -width / 2
+        low, high = limit_deviations(f"{self.bore_fit}{bore_grade}", self.drive.output.bore_diameter)
+        return low / 2 if self.bore_fit in "DEFG" else high / 2 - width
+
+    @property
+    def ring_pin_range(self) -> tuple[float, float]:
+        """How much a ring pin's radius can fall short of nominal, ``(least, most)`` [mm]:
+        minus half its class's upper and lower deviations (``h5``: ``(0, IT5/2)``)."""
+        if self.ring_pin_fit is None:
+            return 0.0, 0.0
+        low, high = limit_deviations(self.ring_pin_fit, 2 * self.drive.pin_radius)
+        return -high / 2 + 0.0, -low / 2 + 0.0
+
+    @property
+    def output_pin_range(self) -> tuple[float, float]:
+        """How much an output pin's radius can fall short of nominal, ``(least, most)``
+        [mm]: what it adds to its bore's radial clearance."""
+        if self.output_pin_fit is None or self.drive.output is None:
+            return 0.0, 0.0
+        low, high = limit_deviations(self.output_pin_fit, self.drive.output.output_pin_diameter)
+        return -high / 2 + 0.0, -low / 2 + 0.0
+
+    @property
+    def pins_toleranced(self) -> bool:
+        """Whether samples draw ring-pin or output-pin diameters (:mod:`montecarlo.mc.sampling`)."""
+        return self.ring_pin_fit is not None or (self.output_pin_fit is not None and self.drive.output is not None)
+
     @property
     def profile_limit(self) -> float:
-        """Largest profile error any sample can have [mm] (for the fast solver's tables)."""
-        return self.profile_modification + max(profile_zone(self.drive, g) for g in self.profile_grades)
+        """Largest offset any ring pin can meet on a lobe, its profile error and its own
+        shortfall [mm] (for the fast solvers' tables)."""
+        largest = max(self.profile_floor(g) + profile_zone(self.drive, g) for g in self.profile_grades)
+        return largest + max(self.ring_pin_range[1], 0.0)
+
+    @property
+    def clearance_limit(self) -> float:
+        """Largest radial clearance error any bore can have, with its pin's [mm]."""
+        if self.drive.output is None:
+            return 0.0
+        top = max(self.bore_offset(g) + bore_zone(self.drive, g) for g in self.bore_grades)
+        return max(top + self.output_pin_range[1], 0.0)
 
     def cost(self, profile_grade: int, bore_grade: int) -> float:
         return self.profile_cost[profile_grade] + self.bore_cost[bore_grade]

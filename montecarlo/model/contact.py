@@ -178,9 +178,9 @@ def flanks(z1, n, r, e, direction, phi, pin, delta, rotation, rate):
 def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carrier, first, last):
     """The first contact over all ring pins at every input angle of cases ``first .. last − 1``.
 
-    ``angles`` ``(S, A)`` [rad], ascending in each case, ``profile_error`` ``(S, N, z1)``
-    [mm], the offset each pin meets on each lobe
-    (:func:`montecarlo.model.kinematics.pair_errors`); into ``rotation``, ``rate`` and
+    ``angles`` ``(S, A)`` [rad], ascending in each case, ``profile_error`` ``(S, z1 + N)``
+    [mm]: each lobe's profile error, then each ring pin's radius shortfall, which pin ``k``
+    meets on lobe ``j`` as their sum (:func:`montecarlo.model.kinematics.case_errors`); into ``rotation``, ``rate`` and
     ``carrier`` ``(S, A)``: the smallest ``λ`` (lag, ``direction`` +1) or the largest
     (lead, −1) over the pins, its ``dλ/dφ1`` and its pin
     (the lowest-numbered of equal ones). Each pin's contact starts Newton from the
@@ -189,6 +189,7 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
     """
     count = angles.shape[1]
     pins = int(n)
+    lobes = int(z1)
     trig = np.empty((count, 4))
     for s in range(first, last):
         for a in range(count):
@@ -205,7 +206,7 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
                 phi = angles[s, a]
                 if phi != previous:  # a repeated angle (a grid padded to one length) is solved once
                     start = theta + slope * (phi - previous)
-                    delta = profile_error[s, k, lobe(z1, n, direction, phi, k)]
+                    delta = profile_error[s, lobe(z1, n, direction, phi, k)] + profile_error[s, lobes + k]
                     value, value_rate, exists, theta, slope = solve(
                         z1, n, r, e, direction, phi, k, delta, start, trig[a, 0], trig[a, 1], cos_pin, sin_pin,
                         trig[a, 2], trig[a, 3],

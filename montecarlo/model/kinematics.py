@@ -117,17 +117,33 @@ def pair_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray 
 
     A ring pin whose radius is ``r_k`` short of nominal touches a lobe exactly where the
     nominal pin touches that lobe offset inward by ``r_k`` more: the contact is the pin
-    centre on the curve offset by the pin's radius (docs/model.md §2.3). So one array of
-    offsets per pin and lobe carries both. ``profile_error`` ``(S, z1)`` (or already
-    ``(S, N, z1)``), ``ring_error`` ``(S, N)`` or None (a read-only view then).
+    centre on the curve offset by the pin's radius (docs/model.md §2.3). ``profile_error``
+    ``(S, z1)``, ``ring_error`` ``(S, N)`` or None. (The exact solver carries the two as
+    one row per case, :func:`case_errors`.)
     """
     profile_error = np.asarray(profile_error, dtype=float)
-    if profile_error.ndim == 3:
-        return profile_error
     s, n = profile_error.shape[0], drive.ring_pins
     if ring_error is None:
         return np.broadcast_to(profile_error[:, None, :], (s, n, drive.z1))
     return profile_error[:, None, :] + np.asarray(ring_error, dtype=float)[:, :, None]
+
+
+def case_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None) -> np.ndarray:
+    """A case's errors as the exact solver carries them, one row ``(S, z1 + N)`` [mm]: each
+    lobe's profile error, then how much each ring pin's radius falls short (0 for None);
+    pin ``k`` meets lobe ``j`` at their sum (:func:`pair_errors`). A row already that wide
+    is returned as it is."""
+    profile_error = np.asarray(profile_error, dtype=float)
+    if profile_error.shape[-1] == drive.z1 + drive.ring_pins:
+        return profile_error
+    ring = np.zeros((profile_error.shape[0], drive.ring_pins)) if ring_error is None else ring_error
+    return np.concatenate([profile_error, np.asarray(ring, dtype=float)], axis=1)
+
+
+def _offset_range(drive: Drive, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the largest offset any pin meets on any lobe, per case ``(S,)``."""
+    lobes, ring = errors[:, : drive.z1], errors[:, drive.z1 :]
+    return lobes.min(axis=1) + ring.min(axis=1), lobes.max(axis=1) + ring.max(axis=1)
 
 
 def pin_contact(
@@ -147,9 +163,9 @@ def pin_contact(
         Eccentric angle ``φ1`` [rad]; broadcast with ``pin`` and ``case``.
     pin : ndarray of int
         Ring-pin index ``k`` (pin at ``2πk/N``).
-    profile_error : ndarray, shape (S, z1) or (S, N, z1)
-        Inward normal offset of each lobe ``δ_j`` [mm], or the offset each pin meets on
-        each lobe (:func:`pair_errors`).
+    profile_error : ndarray, shape (S, z1) or (S, z1 + N)
+        Inward normal offset of each lobe ``δ_j`` [mm], and each ring pin's radius
+        shortfall (:func:`case_errors`).
     case : ndarray of int
         Row of ``profile_error`` for each element.
     direction : {+1, -1}
@@ -168,7 +184,9 @@ def pin_contact(
     """
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
     lobe = contact_lobe(drive, input_angle, pin, direction)
-    offset = profile_error[case, pin, lobe] if np.ndim(profile_error) == 3 else profile_error[case, lobe]
+    offset = profile_error[case, lobe]
+    if profile_error.shape[1] > drive.z1:  # and the pin's own shortfall
+        offset = offset + profile_error[case, drive.z1 + pin]
     return flank_contact(drive, input_angle, pin, offset, direction)
 
 
@@ -205,11 +223,11 @@ def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndar
     input_angle : ndarray, shape (A,) or (S, A)
         ``φ1`` [rad].
     profile_error : ndarray, shape (S, z1) or (S, N, z1)
-        ``δ_j`` [mm], or the offset each pin meets on each lobe (:func:`pair_errors`).
+        ``δ_j`` [mm], or with each ring pin's shortfall ``(S, z1 + N)`` (:func:`case_errors`).
     direction : {+1, -1}
         Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
     """
-    profile_error = pair_errors(drive, profile_error)
+    profile_error = case_errors(drive, profile_error)
     s = profile_error.shape[0]
     angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
     angles = np.require(angles, None, ["C", "W"])
@@ -430,7 +448,7 @@ class Solution:
     carrying_pin: np.ndarray
 
 
-def _as_cases(value: object, per_case: int, name: str, cases: int | None = None) -> np.ndarray:
+def _as_cases(value: object, per_case: int, name: str, cases: int | None = None, signed: bool = False) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.ndim == 0:
         array = np.full((cases or 1, per_case), float(array))
@@ -438,8 +456,8 @@ def _as_cases(value: object, per_case: int, name: str, cases: int | None = None)
         array = np.repeat(array[:, None], per_case, axis=1)
     if array.ndim != 2 or array.shape[1] != per_case:
         raise ValueError(f"{name} must have shape (S,) or (S, {per_case}), got {np.shape(value)}")
-    if not np.all(np.isfinite(array)) or np.any(array < 0):
-        raise ValueError(f"{name} must be finite and non-negative [mm]")
+    if not np.all(np.isfinite(array)) or (not signed and np.any(array < 0)):
+        raise ValueError(f"{name} must be finite{'' if signed else ' and non-negative'} [mm]")
     return array
 
 
@@ -491,7 +509,7 @@ def solve(
         pin thinner than nominal by ``2c`` adds ``c`` to its bore's clearance.)
     ring_error : array_like, shape (), (S,) or (S, N), optional
         How much each ring pin's radius falls short of nominal [mm] (half its diameter's
-        shortfall): it adds to the offset of every lobe that pin meets (:func:`pair_errors`).
+        shortfall): it adds to the offset of every lobe that pin meets (:func:`case_errors`).
     angles_per_pitch : int
         Grid points per ring-pin pitch of the input, ``2π/N``. Switches are solved
         exactly; the grid only has to separate them (see the resolution test).
@@ -505,13 +523,16 @@ def solve(
     z1, n = drive.z1, drive.ring_pins
     lobes = _as_cases(profile_error, z1, "profile_error")
     s = lobes.shape[0]
-    ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s)
+    ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s, signed=True)
     if ring is not None and ring.shape[0] != s:
         raise ValueError(f"ring_error has {ring.shape[0]} cases, profile_error {s}")
-    delta = pair_errors(drive, lobes, ring)
-    if np.any(delta >= max_profile_error(drive)):
+    delta = case_errors(drive, lobes, ring)
+    least, largest = _offset_range(drive, delta)
+    if np.any(least < 0):
+        raise ValueError("a ring pin oversize by more than its lobe's profile error stands into the disc")
+    if np.any(largest >= max_profile_error(drive)):
         raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
-    uniform = bool(np.all(delta == delta[:, :1, :1]))
+    uniform = bool(np.all(lobes == lobes[:, :1])) and (ring is None or bool(np.all(ring == ring[:, :1])))
     pitch = 2 * np.pi / n
     if uniform:  # the ratio repeats every pitch (docs/model.md §4)
         grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
@@ -612,7 +633,7 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
         return env.rotation - phi / z1, env.rate - 1.0 / z1
 
     lo = np.zeros(delta.shape[0])
-    largest = delta.max(axis=(1, 2))
+    largest = _offset_range(drive, delta)[1]
     hi = _expand(fdf, lo, 2 * largest / drive.eccentricity + 1e-9, positive=False)
     phi0, converged = rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
     if not converged.all():
@@ -700,7 +721,8 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
     pin = np.arange(n).repeat(passes.size // n)
     theta = pin_angle[pin] + passes / z1
     lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
-    tip_radius = r + e - delta[:, pin, lobe]  # (S, P)
+    delta = case_errors(drive, delta)
+    tip_radius = r + e - (delta[:, lobe] + delta[:, z1 + pin])  # (S, P)
     cosine = np.clip((r * r + e * e - tip_radius**2) / (2 * r * e), -1.0, 1.0)
     half_width = np.pi - np.arccos(cosine)  # ρ_k >= tip radius within ± this of the pass
     events = np.concatenate([passes - half_width, passes + half_width], axis=1)

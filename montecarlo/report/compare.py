@@ -44,7 +44,7 @@ def _settings(summary: dict) -> dict[str, object]:
     flat: dict[str, object] = {f"limits.{k}": v for k, v in summary.get("limits", {}).items()}
     tolerances = summary.get("tolerances", {})
     for key in ("profile_grades", "bore_grades", "tooth_to_tooth", "sampling", "profile_distribution",
-                "bore_distribution"):  # fmt: skip
+                "bore_distribution", "profile_zone", "fits"):  # fmt: skip
         if key in tolerances:
             flat[f"tolerances.{key}"] = tolerances[key]
     if "cost" in tolerances:

@@ -164,6 +164,9 @@ def context(folder: Path) -> dict:
         "bore_distribution": _describe(tolerances["bore_distribution"]),
         "tooth_to_tooth": tolerances["tooth_to_tooth"],
         "zones": tolerances["zones_mm"],
+        "fits": tolerances.get("fits", {"bore": "H{grade}"}),
+        "profile_centred": tolerances.get("profile_zone") == "centred",
+        "pin_distribution": _describe(tolerances.get("fits", {}).get("pin_distribution", {"kind": "uniform"})),
         "figures": {
             "heatmap": heatmap(summary),
             "cost_yield": cost_yield(summary),

@@ -137,12 +137,35 @@ def tolerances_record(study: Study) -> dict:
         "profile_distribution": distribution(study.profile_distribution),
         "bore_distribution": distribution(study.bore_distribution),
         "tooth_to_tooth": study.tooth_to_tooth,
+        "profile_zone": "centred" if study.profile_centred else "removed",
+        "fits": fits_record(study),
         "sampling": study.sampling,
         "cost": {
             "profile": {str(g): c for g, c in study.profile_cost.items()},
             "bore": {str(g): c for g, c in study.bore_cost.items()},
         },
     }
+
+
+def fits_record(study: Study) -> dict:
+    """The ISO 286 classes of the bores and of any toleranced pins, with what each allows:
+    the bores' smallest radial clearance error per grade, each pin's radius shortfall
+    ``[least, most]`` [mm] (docs/model.md §2.3)."""
+    record: dict = {"bore": f"{study.bore_fit}{{grade}}"}
+    if study.drive.output is not None:
+        record["bore_offset_mm"] = {str(g): study.bore_offset(g) for g in study.bore_grades}
+    if study.ring_pin_fit is not None:
+        record["ring_pin"] = study.ring_pin_fit
+        record["ring_pin_shortfall_mm"] = list(study.ring_pin_range)
+    if study.output_pin_fit is not None and study.drive.output is not None:
+        record["output_pin"] = study.output_pin_fit
+        record["output_pin_shortfall_mm"] = list(study.output_pin_range)
+    if study.pins_toleranced:
+        kind = study.pin_distribution.kind
+        record["pin_distribution"] = {"kind": kind} | (
+            {"cp": study.pin_distribution.cp, "cpk": study.pin_distribution.cpk} if kind == "normal" else {}
+        )
+    return record
 
 
 def summary(

@@ -40,7 +40,7 @@ from ..errors import RunRefused
 from ..io.files import atomic_write, write_text
 from ..io.parquet import CHECKPOINT_KEY, write_parquet, write_samples
 from ..mc import audit
-from ..mc.chunks import ERRORS, Chunk, extend, metrics_of, plan
+from ..mc.chunks import Chunk, error_columns, extend, metrics_of, plan, solver_errors
 from ..mc.study import Study
 from ..mc.yields import next_size, passes, summarise
 from ..model.loaded import LoadError
@@ -266,12 +266,16 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
     say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
     decisions = analyse_run(study, cells, samples, chosen)
     focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
-    worst_profile, worst_bore = _worst_errors(checkpoints, chunks, focus)
-    write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus))
+    worst_profile, worst_bore, worst_ring = _worst_errors(study, checkpoints, chunks, focus)
+    write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus, worst_ring))
     pg, bg = focus["profile_grade"], focus["bore_grade"]
     say(f"{study.name}: searching the worst error pattern inside the IT{pg}/IT{bg} zones")
     search = worst_case_search(
-        study, pg, bg, solver=executors.solver_of(study), starts=[(worst_profile, worst_bore, focus["worst_sample"])]
+        study,
+        pg,
+        bg,
+        solver=executors.solver_of(study),
+        starts=[(worst_profile, worst_bore, focus["worst_sample"], worst_ring)],
     )
     for metric in ("fluctuation_percent", "lost_motion_arcmin"):
         if metric in search:
@@ -287,9 +291,9 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
             "lost motion"
         )
         sample = focus["worst_loaded_sample"]
-        profile, bore = _worst_errors(checkpoints, chunks, focus, sample)
+        profile, bore, ring = _worst_errors(study, checkpoints, chunks, focus, sample)
         try:
-            decisions["loaded"] = catalogue_view(study, profile, bore, sample, focus)
+            decisions["loaded"] = catalogue_view(study, profile, bore, sample, focus, ring)
         except (LoadError, RuntimeError) as error:  # the answer stands; the report says why the curve is missing
             decisions["loaded"] = None
             say(f"{study.name}: no twist curve: the loaded reference could not solve sample {sample} ({error})")
@@ -348,12 +352,13 @@ def _audit(
             span = range(chunk.first * BLOCK, chunk.first * BLOCK + chunk.samples)
             if not ids.intersection(span):
                 continue
-            frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *ERRORS, *compared])
+            frame = pd.read_parquet(
+                checkpoints / f"{chunk.key}.parquet", columns=["sample", *error_columns(study), *compared]
+            )
             rows.append(frame[frame["sample"].isin(ids)])
         found = pd.concat(rows, ignore_index=True).sort_values("sample", ignore_index=True)
-        profile = np.stack(found["profile_error_mm"].to_numpy())
-        bore = np.stack(found["bore_error_mm"].to_numpy()) if bores else None
-        exact = audit.solve_exactly(study, profile, bore)
+        profile, bore, ring = solver_errors(study, found)
+        exact = audit.solve_exactly(study, profile, bore if bores else None, ring)
         done = chosen.assign(
             **{m: found[m].to_numpy() for m in compared}, **{f"exact_{m}": v for m, v in exact.items()}
         )
@@ -472,7 +477,7 @@ def _gather(
                 if writer is None:
                     writer = pq.ParquetWriter(path, table.schema)
                 writer.write_table(table)
-                metrics.append(table.drop_columns(list(ERRORS)).to_pandas())
+                metrics.append(table.drop_columns(list(error_columns(study))).to_pandas())
         finally:
             if writer is not None:
                 writer.close()
@@ -482,10 +487,12 @@ def _gather(
 
 
 def _worst_errors(
-    checkpoints: Path, chunks: list[Chunk], cell: dict, sample: int | None = None
-) -> tuple[list[float], list[float]]:
-    """Profile and bore errors of a cell's worst sample (or of ``sample``), read from the
-    chunk that holds it."""
+    study, checkpoints: Path, chunks: list[Chunk], cell: dict, sample: int | None = None
+) -> tuple[list[float], list[float], list[float] | None]:
+    """Profile errors, bore clearance errors (with the output pins' shortfalls) and the ring
+    pins' shortfalls (None where not toleranced) of a cell's worst sample (or of
+    ``sample``), as the solvers take them (:func:`montecarlo.mc.chunks.solver_errors`),
+    read from the chunk that holds it."""
     from ..mc.sampling import BLOCK
 
     sample = cell["worst_sample"] if sample is None else sample
@@ -493,7 +500,7 @@ def _worst_errors(
         if (chunk.profile_grade, chunk.bore_grade) == (cell["profile_grade"], cell["bore_grade"]) and (
             chunk.first * BLOCK <= sample < chunk.first * BLOCK + chunk.samples
         ):
-            frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *ERRORS])
-            row = frame.loc[frame["sample"] == sample].iloc[0]
-            return list(row["profile_error_mm"]), list(row["bore_error_mm"])
+            frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *error_columns(study)])
+            profile, bore, ring = solver_errors(study, frame.loc[frame["sample"] == sample])
+            return list(profile[0]), list(bore[0]), None if ring is None else list(ring[0])
     raise KeyError(f"sample {sample} of IT{cell['profile_grade']}/IT{cell['bore_grade']} is in no chunk")
