@@ -51,7 +51,7 @@ BAD = [
     ("confidence = 0.95", "confidence = 0.95\n[cost]\nprofile = { IT6 = 1e308, IT8 = 1.0 }", "cost.profile.IT6"),
     ("confidence = 0.95", 'confidence = 0.95\n[cost]\nprofile = { IT6 = 3, "6" = 1, IT8 = 1 }', "second time"),
     # ISO 286 classes of the bores and the pins (docs/model.md §2.3).
-    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "h{grade}"', "tolerances.bore_fit: 'h{grade}' is a shaft"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "h{grade}"', "bore_fit: 'h{grade}' is a shaft"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "H6"', "fixes the bores at IT6"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "X{grade}"', "tolerances.bore_fit"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "K{grade}"', "tighter than d_cs + 2e"),

@@ -780,48 +780,82 @@ def _lost_motion(
     peak = (grid_play >= left) & (grid_play >= right) & (grid_play + rise >= best[:, None])
     case, a = np.nonzero(peak)
     lo, hi = _bracket(turn[case], a, periodic)
-    # And every step over which the bore that binds changes and whose kink can reach the
-    # largest value: the play has a kink there (the least upper limit, the largest lower
-    # one) whose sides can be as steep as a square root where a bore's range closes
-    # (§5.2), so that it stands far above both grid points. Each bore's limit being
-    # monotone over a step, the kink lies below both bores' larger end values.
-    step_case, step = np.nonzero(
-        (upper[:, 1:].argmin(-1) != upper[:, :-1].argmin(-1)) | (lower[:, 1:].argmax(-1) != lower[:, :-1].argmax(-1))
-    )
-    if step_case.size:
-        ends = [upper[step_case, step], upper[step_case, step + 1], lower[step_case, step], lower[step_case, step + 1]]
-        first, second = ends[0].argmin(-1), ends[1].argmin(-1)  # the binding upper limits at either end
-        x = np.arange(step_case.size)
-        top_bound = np.minimum(
-            np.maximum(ends[0][x, first], ends[1][x, first]), np.maximum(ends[0][x, second], ends[1][x, second])
-        )
-        first, second = ends[2].argmax(-1), ends[3].argmax(-1)
-        bottom_bound = np.maximum(
-            np.minimum(ends[2][x, first], ends[3][x, first]), np.minimum(ends[2][x, second], ends[3][x, second])
-        )
-        # A kink of an envelope within the step rises by about its change over the step.
-        slack = np.abs(lag[step_case, step + 1] - lag[step_case, step]) + np.abs(
-            lead[step_case, step + 1] - lead[step_case, step]
-        )
-        keep = top_bound - bottom_bound + slack >= best[step_case]
-        keep &= turn[step_case, step + 1] > turn[step_case, step]
-        step_case, step = step_case[keep], step[keep]
-    case = np.concatenate([case, step_case])
-    lo = np.concatenate([lo, turn[step_case, step]])
-    hi = np.concatenate([hi, turn[step_case, step + 1]])
 
-    def at(phi: np.ndarray) -> np.ndarray:
-        lag_at = tooth_envelope(drive, phi, delta[case], +1).rotation
-        lead_at = tooth_envelope(drive, phi, delta[case], -1).rotation
+    def at(phi: np.ndarray, which: np.ndarray) -> np.ndarray:
+        lag_at = tooth_envelope(drive, phi, delta[which], +1).rotation
+        lead_at = tooth_envelope(drive, phi, delta[which], -1).rotation
         nominal = -phi / z1
-        return _output_range(drive, phi, nominal + lag_at, clearance[case], +1) - _output_range(
-            drive, phi, nominal + lead_at, clearance[case], -1
+        return _output_range(drive, phi, nominal + lag_at, clearance[which], +1) - _output_range(
+            drive, phi, nominal + lead_at, clearance[which], -1
         )
 
     # The peak is often a kink of an envelope: 1e-9 rad there is ~1e-12 rad of play.
-    refined = _golden_max(at, lo, hi, 1e-9)
+    refined = _golden_max(lambda phi: at(phi, case), lo, hi, 1e-9)
     np.maximum.at(best, case, refined)
+    _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at)
     return best
+
+
+def _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at) -> None:
+    """Raise ``best`` to the play at every kink where the bore that binds changes and that
+    can reach it: the least upper limit and the largest lower one have a kink there, whose
+    sides can be as steep as a square root where a bore's range closes (§5.2), so that it
+    can stand far above both grid points. Each bore's limit being monotone over a step, the
+    kink lies below both bores' larger end values; it is the crossing of the two bores'
+    limits, found by Illinois' false position (as the fast path's)."""
+    z1 = drive.z1
+    tops, bottoms = upper.argmin(-1), lower.argmax(-1)
+    changes = (tops[:, 1:] != tops[:, :-1]) | (bottoms[:, 1:] != bottoms[:, :-1])
+    changes &= turn[:, 1:] > turn[:, :-1]  # (a repeated angle is no step)
+    c, a = np.nonzero(changes)
+    if not c.size:
+        return
+
+    def bound(limits, ends, pick, other):  # the kink's bound from both binding bores' ends
+        p, q = ends[c, a], ends[c, a + 1]
+        first = pick(limits[c, a, p], limits[c, a + 1, p])
+        second = pick(limits[c, a, q], limits[c, a + 1, q])
+        return other(first, second)
+
+    top_bound = bound(upper, tops, np.maximum, np.minimum)
+    bottom_bound = bound(lower, bottoms, np.minimum, np.maximum)
+    # A kink of an envelope within the step rises by about its change over the step.
+    slack = np.abs(lag[c, a + 1] - lag[c, a]) + np.abs(lead[c, a + 1] - lead[c, a])
+    keep = top_bound - bottom_bound + slack >= best[c]
+    for side, limits, ends in ((+1, upper, tops), (-1, lower, bottoms)):
+        chosen = keep & (ends[c, a] != ends[c, a + 1])
+        if not chosen.any():
+            continue
+        k, i = c[chosen], a[chosen]
+        p, q = ends[k, i], ends[k, i + 1]
+        rows = np.arange(k.size)
+        # f = side·(L_p − L_q): at most 0 where p binds, at least 0 where q does.
+        lo, hi = turn[k, i].copy(), turn[k, i + 1].copy()
+        f_lo = side * (limits[k, i, p] - limits[k, i, q])
+        f_hi = side * (limits[k, i + 1, p] - limits[k, i + 1, q])
+        sided = np.zeros(k.size, np.int64)
+        point = np.where(f_lo >= 0, lo, hi)
+        active = (f_lo < 0) & (f_hi > 0)
+        for _ in range(60):
+            j = np.flatnonzero(active)
+            if not j.size:
+                break
+            with np.errstate(invalid="ignore", divide="ignore"):  # false position, or the middle
+                xj = (lo[j] * f_hi[j] - hi[j] * f_lo[j]) / (f_hi[j] - f_lo[j])
+            xj = np.where((lo[j] < xj) & (xj < hi[j]), xj, 0.5 * (lo[j] + hi[j]))
+            envelope = tooth_envelope(drive, xj[:, None], delta[k[j]], side).rotation[:, 0]
+            limit, _, _ = bore_limits(drive, xj, -xj / z1 + envelope, clearance[k[j]], side)
+            f = side * (limit[rows[: j.size], p[j]] - limit[rows[: j.size], q[j]])
+            point[j] = xj
+            above = f > 0  # Illinois: the end kept twice running has its value halved
+            f_lo[j] = np.where(above, np.where(sided[j] == 1, 0.5 * f_lo[j], f_lo[j]), f)
+            f_hi[j] = np.where(above, f, np.where(sided[j] == -1, 0.5 * f_hi[j], f_hi[j]))
+            hi[j] = np.where(above, xj, hi[j])
+            lo[j] = np.where(above, lo[j], xj)
+            sided[j] = np.where(above, 1, -1)
+            # Done where the limits agree to 1e-14 rad (the play's own round-off) or the bracket is closed.
+            active[j] = (np.abs(f) > 1e-14) & np.isfinite(f) & (hi[j] - lo[j] > 1e-13 * (1.0 + np.abs(xj)))
+        np.maximum.at(best, k, at(point[:, None], k)[:, 0])
 
 
 def _tile(per_pitch: np.ndarray, pitches: int) -> np.ndarray:
