@@ -239,7 +239,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     profile.add_argument("study", type=Path, help="study file (its drive and profile modification)")
     profile.add_argument("--grade", type=_whole(1, 18), required=True, help="profile IT grade of the zone drawn")
-    profile.add_argument("--bore-grade", type=_whole(1, 18), help="bore IT grade (default: --grade)")
+    profile.add_argument(
+        "--bore-grade", type=_whole(1, 18), help="bore IT grade (default: the study's one bore grade, else --grade)"
+    )
     profile.add_argument(
         "--chord-um", type=_positive, default=0.1, help="largest deviation of a chord from the curve [µm] (default 0.1)"
     )
@@ -419,14 +421,17 @@ def _profile(args: argparse.Namespace) -> int:
         raise InputError(f"-o {given}: give a .dxf file (the SVG is written beside it, {given.stem}.svg)")
     target = output_path(given, [args.study])
     output_path(target.with_suffix(".svg"), [args.study])  # refused before anything is written
-    check_zones(study.drive, study.profile_modification, args.grade, args.bore_grade, study.profile_centred)
-    bore_grade = args.bore_grade if args.bore_grade is not None else args.grade
+    # The bores at --bore-grade, or at the study's one bore grade (a fixed class: "H7"), or at --grade.
+    bore_grade = args.bore_grade
+    if bore_grade is None:
+        bore_grade = study.bore_grades[0] if len(study.bore_grades) == 1 else args.grade
+    check_zones(study.drive, study.profile_modification, args.grade, bore_grade, study.profile_centred)
     try:
         bore_offset = study.bore_offset(int(grade_name(bore_grade)[2:])) if study.drive.output is not None else 0.0
     except (ToleranceError, ValueError) as error:
         raise InputError(f"--bore-grade: {study.bore_fit}{bore_grade}: {error}") from None
     info = write_profile(
-        study.drive, study.profile_modification, args.grade, args.bore_grade, target, args.chord_um / 1000.0,
+        study.drive, study.profile_modification, args.grade, bore_grade, target, args.chord_um / 1000.0,
         study.title, centred=study.profile_centred, bore_offset=bore_offset,
     )  # fmt: skip
     bores = ""

@@ -157,3 +157,30 @@ def test_a_study_with_pin_fits_draws_them_beside_the_same_profile_and_bores(tmp_
     exact = solve(fitted.drive, profile, bore, ring_error=ring)
     for name in RIGID:
         np.testing.assert_allclose(after[name].to_numpy()[:3], getattr(exact, name), rtol=1e-6, err_msg=name)
+
+
+def test_evaluate_takes_pin_columns_as_the_offsets_they_are(tmp_path):
+    import csv
+    import subprocess
+    import sys
+
+    head = "z1,module_mm,addendum_factor,pin_factor,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,"
+    head += "bore_diameter_mm,profile_error_mm,ring_pin_error_mm,bore_error_mm,output_pin_error_mm\n"
+    drive = "43,3,0.25,1,8,20,80,22.25,"
+    rows = ["0.009,,0.005,", "0.004,0.005,0.002,0.003", "-0.001,0.010,-0.001,0.006"]  # the same offsets three ways
+    source, target = tmp_path / "cases.csv", tmp_path / "out.csv"
+    source.write_text(head + "".join(drive + row + "\n" for row in rows), encoding="utf-8")
+    done = subprocess.run([sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(target)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    with target.open(encoding="utf-8") as f:
+        out = list(csv.DictReader(f))
+    for name in ("fluctuation_percent", "lost_motion_arcmin", "dphi_rad"):
+        assert len({row[name] for row in out}) == 1, name
+    for bad, column in (("0,,0,1e9", "output_pin_error_mm"), ("0.001,-0.002,,", "ring_pin_error_mm"),
+                        ("0.001,,0.001,-0.002", "output_pin_error_mm")):  # fmt: skip
+        source.write_text(head + drive + bad + "\n", encoding="utf-8")
+        command = [sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(tmp_path / "x.csv")]
+        done = subprocess.run(command, capture_output=True, text=True)
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert f"column {column}" in done.stderr and not (tmp_path / "x.csv").exists()

@@ -65,6 +65,13 @@ BAD = [
         "tolerances.pin_distribution",
     ),
     ("bore_grades = [7]", "", "tolerances.bore_grades: missing"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "g0"', "tolerances.output_pin_fit: IT0"),
+    (
+        "tooth_to_tooth = 0.3",
+        'tooth_to_tooth = 0.3\nring_pin_fit = "h5"\npin_distribution = "triangular"',
+        "tolerances.pin_distribution: must be uniform, normal or worst",
+    ),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "d18"', "tolerances.output_pin_fit"),
 ]
 
 
@@ -96,6 +103,11 @@ def test_fits_place_the_zones(tmp_path):
     )
     assert loose.bore_offset(7) == pytest.approx(0.0025)
     assert loose.clearance_limit == pytest.approx(0.0025 + 0.015 / 2)  # IT7 at 9.4 mm: 15 µm
+    # A designed clearance makes room for a bore class below the size: 50 µm radial against JS7's −7.5 µm.
+    room = SMALL.replace("bore_diameter_mm = 9.4", "bore_diameter_mm = 9.5").replace(
+        "bore_grades = [7]", 'bore_grades = [7]\nbore_fit = "JS{grade}"'
+    )
+    assert load_study(write_study(tmp_path, room, "room.toml")).bore_offset(7) == pytest.approx(-0.00375)
 
 
 def test_size_beyond_iso_286_is_refused(tmp_path):

@@ -127,8 +127,9 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
         )
     profile_error += ring
     if profile_error >= max_profile_error(drive):
+        column = "ring_pin_error_mm" if ring > profile_error - ring else "profile_error_mm"
         raise CaseError(
-            f"{path}:{line}: column profile_error_mm: {profile_error:g} mm is not small against the "
+            f"{path}:{line}: column {column}: {profile_error:g} mm is not small against the "
             f"eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)"
         )
     bore_error = 0.0
@@ -144,11 +145,20 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
                 f"{path}:{line}: column output_pin_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
             )
         bore_error += _number(path, line, "output_pin_error_mm", given["output_pin_error_mm"])
-    if bore_error < 0:
-        column = "bore_error_mm" if "bore_error_mm" in given else "output_pin_error_mm"
+    own = _number(path, line, "bore_error_mm", given["bore_error_mm"]) if "bore_error_mm" in given else 0.0
+    pin = bore_error - own
+    # A refusal names the larger of the two parts.
+    column = "output_pin_error_mm" if "output_pin_error_mm" in given and abs(pin) > abs(own) else "bore_error_mm"
+    if output is not None and bore_error + drive.designed_bore_clearance < 0:
         raise CaseError(
-            f"{path}:{line}: column {column}: the bore's clearance with its pin's must not be negative, got "
-            f"{bore_error:g}: a bore tighter than d_cs + 2e cannot let its pin orbit"
+            f"{path}:{line}: column {column}: the bore's clearance with its pin's (and the designed "
+            f"{drive.designed_bore_clearance:g} mm) must not be negative, got "
+            f"{bore_error + drive.designed_bore_clearance:g}: a bore tighter than d_cs + 2e cannot let its pin orbit"
+        )
+    if output is not None and bore_error >= drive.eccentricity / 2:
+        raise CaseError(
+            f"{path}:{line}: column {column}: {bore_error:g} mm of bore clearance is not small against the "
+            f"eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)"
         )
     return Case(line, dict(row), drive, profile_error, bore_error, read_load(_Row(path, line, given)))
 

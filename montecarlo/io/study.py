@@ -229,7 +229,8 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     elif fixed_grade is not None:
         bore_grades = (fixed_grade,)
     else:
-        raise reader.fail("tolerances.bore_grades", 'missing (or give the bores\' class, bore_fit = "H7")')
+        hint = ' (or give the bores\' class, bore_fit = "H7")' if drive.output is not None else ""
+        raise reader.fail("tolerances.bore_grades", f"missing{hint}")
     for grade in profile_grades:
         try:
             zone = profile_zone(drive, grade)
@@ -242,14 +243,15 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
                 f"{drive.eccentricity:g} mm (the model needs less than half of it)",
             )
     if drive.output is not None:
+        grades_key = "tolerances.bore_grades" if "bore_grades" in tol else "tolerances.bore_fit"
         for grade in bore_grades:
             try:
                 zone = bore_zone(drive, grade)
             except ToleranceError as error:
-                raise reader.fail("tolerances.bore_grades", str(error)) from None
+                raise reader.fail(grades_key, str(error)) from None
             if zone >= drive.eccentricity / 2:
                 raise reader.fail(
-                    "tolerances.bore_grades",
+                    grades_key,
                     f"IT{grade} allows {zone * 1000:g} µm of bore clearance, not small against the eccentricity "
                     f"{drive.eccentricity:g} mm (the model needs less than half of it)",
                 )
@@ -318,8 +320,11 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     cost = data.get("cost", {})
     profile_cost = _costs(reader, cost, "profile", profile_grades)
     bore_cost = _costs(reader, cost, "bore", bore_grades)
-    if tol.get("pin_distribution") == "empirical":
-        raise reader.fail("tolerances.pin_distribution", "must be uniform, normal or worst (no measured pins yet)")
+    if "pin_distribution" in tol and tol["pin_distribution"] not in ("uniform", "normal", "worst"):
+        raise reader.fail(
+            "tolerances.pin_distribution",
+            f"must be uniform, normal or worst (measured pins are not read yet), got {tol['pin_distribution']!r}",
+        )
     common = tol.get("distribution")
     pin_distribution = _distribution(
         reader, tol, "pin_distribution", "", path, common if common != "empirical" else "uniform"
@@ -372,6 +377,8 @@ def _pin_fit(reader: _Reader, table: dict, key: str) -> str | None:
         raise reader.fail(f"tolerances.{key}", str(error)) from None
     if tc.kind != "shaft":
         raise reader.fail(f"tolerances.{key}", f"{text!r} is a hole's class: a pin is a shaft (lower case, 'g6')")
+    if tc.grade in ("01", "0"):
+        raise reader.fail(f"tolerances.{key}", f"IT{tc.grade} is not supported here; use IT1 to IT18")
     return str(tc)
 
 
@@ -393,11 +400,13 @@ def _check_fits(reader: _Reader, study: Study) -> None:
     except ToleranceError as error:
         size = 2 * drive.pin_radius
         raise reader.fail("tolerances.ring_pin_fit", f"{error} (the ring pins' diameter, {size:g} mm)") from None
-    if min(study.profile_floor(g) for g in study.profile_grades) + ring_low < 0:
+    floor = min(study.profile_floor(g) for g in study.profile_grades)
+    if floor + ring_low < 0:
+        need = study.profile_modification - floor - ring_low  # the modification that makes room
         raise reader.fail(
             "tolerances.ring_pin_fit",
             f"{study.ring_pin_fit} lets a ring pin be {-ring_low * 2000:g} µm over its diameter: it would stand into a "
-            f"disc cut to size; a designed profile_modification_mm of at least {-ring_low:g} makes room",
+            f"disc cut to size; a designed profile_modification_mm of at least {need:.6g} makes room",
         )
     if study.profile_limit >= max_profile_error(drive):
         raise reader.fail(
@@ -419,16 +428,18 @@ def _check_fits(reader: _Reader, study: Study) -> None:
         except ToleranceError as error:
             size = drive.output.bore_diameter
             raise reader.fail("tolerances.bore_fit", f"{error} (the bores' diameter, {size:g} mm)") from None
-        if low + out_low < 0:
+        if drive.designed_bore_clearance + low + out_low < 0:
             pins = f" with {study.output_pin_fit} pins" if study.output_pin_fit else ""
+            short = -(drive.designed_bore_clearance + low + out_low) * 2000
             raise reader.fail(
                 "tolerances.bore_fit" if low < 0 else "tolerances.output_pin_fit",
-                f"{study.bore_fit}{grade} bores{pins} can be {-(low + out_low) * 2000:g} µm tighter than "
-                f"d_cs + 2e: such a pin cannot orbit in its bore; choose a looser fit",
+                f"{study.bore_fit}{grade} bores{pins} can be {short:g} µm tighter than d_cs + 2e (with the designed "
+                "clearance): such a pin cannot orbit in its bore; choose a looser fit",
             )
     if study.clearance_limit >= drive.eccentricity / 2:
+        pins = study.output_pin_range[1]
         raise reader.fail(
-            "tolerances.bore_fit",
+            "tolerances.output_pin_fit" if pins >= study.clearance_limit / 2 else "tolerances.bore_fit",
             f"the bores' clearance can reach {study.clearance_limit * 1000:g} µm, not small against the eccentricity "
             f"{drive.eccentricity:g} mm (the model needs less than half of it)",
         )

@@ -554,10 +554,14 @@ def solve(
 
     phi0 = dphi = lost_motion = np.full(s, np.nan)
     if drive.output is not None:
-        clearance = _as_cases(0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s)
+        clearance = _as_cases(
+            0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s, signed=True
+        )
         if clearance.shape[0] != s:
             raise ValueError(f"bore_error has {clearance.shape[0]} cases, profile_error {s}")
         clearance = clearance + drive.designed_bore_clearance
+        if np.any(clearance < 0):
+            raise ValueError("a bore tighter than its pin's orbit (d_cs + 2e) cannot let the pin turn")
         phi0 = _phase_a(drive, delta)
         dphi = _phase_b(drive, delta, clearance, phi0) - phi0
         if uniform:
