@@ -44,9 +44,13 @@ def _settings(summary: dict) -> dict[str, object]:
     flat: dict[str, object] = {f"limits.{k}": v for k, v in summary.get("limits", {}).items()}
     tolerances = summary.get("tolerances", {})
     for key in ("profile_grades", "bore_grades", "tooth_to_tooth", "sampling", "profile_distribution",
-                "bore_distribution", "profile_zone", "fits"):  # fmt: skip
+                "bore_distribution", "profile_zone"):  # fmt: skip
         if key in tolerances:
             flat[f"tolerances.{key}"] = tolerances[key]
+    fits = tolerances.get("fits", {})
+    for key in ("bore", "ring_pin", "output_pin"):  # the classes, one line each
+        flat[f"tolerances.fits.{key}"] = fits.get(key, "H{grade}" if key == "bore" else None)
+    flat["tolerances.fits.pin_distribution"] = fits.get("pin_distribution", {}).get("kind")
     if "cost" in tolerances:
         flat["cost"] = tolerances["cost"]
     flat.update({f"drive.{k}": v for k, v in summary.get("drive", {}).items()})
