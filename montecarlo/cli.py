@@ -234,8 +234,9 @@ def _parser() -> argparse.ArgumentParser:
     profile = commands.add_parser(
         "profile",
         help="the disc to cut as DXF and SVG: profile with its designed modification and a grade's zone, bores, centre",
-        epilog="layers: PROFILE (designed edge), PROFILE_ZONE (the zone's inner limit, delta_max further in), BORES "
-        "(designed diameter), BORES_ZONE (largest clearance of the bore grade), CENTRE; millimetres, the disc's frame",
+        epilog="layers: PROFILE (designed edge), PROFILE_ZONE (the zone's inner limit, delta_max further in; a centred "
+        "zone's two limits, delta_max/2 either side), BORES (designed diameter), BORES_ZONE (the bore class's largest "
+        "clearance, and its smallest where it is not 0), CENTRE; millimetres, the disc's frame",
     )
     profile.add_argument("study", type=Path, help="study file (its drive and profile modification)")
     profile.add_argument("--grade", type=_whole(1, 18), required=True, help="profile IT grade of the zone drawn")

@@ -815,37 +815,31 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding):
-    """Output play at grid point ``a`` from both envelopes there [rad]; the bores that set
-    its upper and its lower end into ``binding[a]``."""
-    lag, lead = values[0, a], -values[1, a]
-    top, bottom = np.inf, -np.inf
-    for k in range(n_plus):
-        g = bore_geometry[a, plus[k]]
-        m = g[0] - lag * g[1] + 0.5 * lag * lag * g[2]  # w = w0 − λ, to second order
-        gap = g[3] - lag * g[4] + 0.5 * lag * lag * g[5]
-        value = m + half_range(radius, gap, reach[plus[k]])
-        if value < top:
-            top, binding[a, 0] = value, plus[k]
-    for k in range(n_minus):
-        g = bore_geometry[a, minus[k]]
-        m = g[0] - lead * g[1] + 0.5 * lead * lead * g[2]
-        gap = g[3] - lead * g[4] + 0.5 * lead * lead * g[5]
-        value = m - half_range(radius, gap, reach[minus[k]])
-        if value > bottom:
-            bottom, binding[a, 1] = value, minus[k]
-    return (lag + top) - (lead + bottom)
+def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
+    """Bore ``j``'s own limit of the output angle at grid point ``a`` [rad]: its upper end
+    with the disc at its lag limit (``side`` +1), its lower end at the lead limit (−1);
+    each bore's range to second order in the disc's small rotation."""
+    lam = values[0, a] if side > 0 else -values[1, a]
+    g = bore_geometry[a, j]
+    m = g[0] - lam * g[1] + 0.5 * lam * lam * g[2]  # w = w0 − λ, to second order
+    gap = g[3] - lam * g[4] + 0.5 * lam * lam * g[5]
+    return lam + m + side * half_range(radius, gap, reach[j])
 
 
 @njit(cache=True)
-def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
-    """Bore ``j``'s own limit of the output angle at grid point ``a`` [rad]: its upper end
-    with the disc at its lag limit (``side`` +1), its lower end at the lead limit (−1)."""
-    lam = values[0, a] if side > 0 else -values[1, a]
-    g = bore_geometry[a, j]
-    m = g[0] - lam * g[1] + 0.5 * lam * lam * g[2]
-    gap = g[3] - lam * g[4] + 0.5 * lam * lam * g[5]
-    return lam + m + side * half_range(radius, gap, reach[j])
+def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding):
+    """Output play at grid point ``a`` from both envelopes there [rad]; the bores that set
+    its upper and its lower end into ``binding[a]``."""
+    top, bottom = np.inf, -np.inf
+    for k in range(n_plus):
+        value = _bore_limit(bore_geometry, radius, reach, values, a, plus[k], 1)
+        if value < top:
+            top, binding[a, 0] = value, plus[k]
+    for k in range(n_minus):
+        value = _bore_limit(bore_geometry, radius, reach, values, a, minus[k], -1)
+        if value > bottom:
+            bottom, binding[a, 1] = value, minus[k]
+    return top - bottom
 
 
 @njit(cache=True)

@@ -132,21 +132,15 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
             f"{path}:{line}: column {column}: {profile_error:g} mm is not small against the "
             f"eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)"
         )
-    bore_error = 0.0
-    if "bore_error_mm" in given:
-        if output is None:
-            raise CaseError(
-                f"{path}:{line}: column bore_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
-            )
-        bore_error = _number(path, line, "bore_error_mm", given["bore_error_mm"])
-    if "output_pin_error_mm" in given:
-        if output is None:
-            raise CaseError(
-                f"{path}:{line}: column output_pin_error_mm: the row has no output mechanism ({', '.join(MECHANISM)})"
-            )
-        bore_error += _number(path, line, "output_pin_error_mm", given["output_pin_error_mm"])
-    own = _number(path, line, "bore_error_mm", given["bore_error_mm"]) if "bore_error_mm" in given else 0.0
-    pin = bore_error - own
+    parts = {}  # the bore's clearance error and its pin's shortfall
+    for column in ("bore_error_mm", "output_pin_error_mm"):
+        if column in given:
+            if output is None:
+                mechanism = ", ".join(MECHANISM)
+                raise CaseError(f"{path}:{line}: column {column}: the row has no output mechanism ({mechanism})")
+            parts[column] = _number(path, line, column, given[column])
+    own, pin = parts.get("bore_error_mm", 0.0), parts.get("output_pin_error_mm", 0.0)
+    bore_error = own + pin
     # A refusal names the larger of the two parts.
     column = "output_pin_error_mm" if "output_pin_error_mm" in given and abs(pin) > abs(own) else "bore_error_mm"
     if output is not None and bore_error + drive.designed_bore_clearance < 0:

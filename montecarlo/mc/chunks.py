@@ -138,12 +138,16 @@ def run_chunk(
     bore_error = np.concatenate(bore_errors)[: chunk.samples]
     sample = np.concatenate(ids)[: chunk.samples]
     drawn = {"profile_error_mm": list(profile), "bore_error_mm": list(bore_error)}
+    ring = bore = None
     if ring_range is not None:
-        drawn["ring_pin_error_mm"] = list(np.concatenate(rings)[: chunk.samples])
-    if output_range is not None:
-        drawn["output_pin_error_mm"] = list(np.concatenate(outputs)[: chunk.samples])
-    _, clearance, ring = solver_errors(study, pd.DataFrame(drawn))
-    bore = clearance if bores else None
+        ring = np.concatenate(rings)[: chunk.samples]
+        drawn["ring_pin_error_mm"] = list(ring)
+    if bores:  # the solvers take each bore's clearance error with its pin's shortfall (solver_errors)
+        bore = bore_error
+        if output_range is not None:
+            output = np.concatenate(outputs)[: chunk.samples]
+            drawn["output_pin_error_mm"] = list(output)
+            bore = bore_error + output
 
     if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
         # A sample the exact solver cannot solve has NaN figures: it fails every limit.

@@ -89,18 +89,21 @@ class Distribution:
         return values[np.minimum((u * values.size).astype(np.int64), values.size - 1)]
 
 
+def _stream(seed: int, profile_grade: int | str, bore_grade: int | str, *key: int) -> np.random.Generator:
+    grades = (GRADES.index(grade_name(profile_grade)[2:]), GRADES.index(grade_name(bore_grade)[2:]))
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(*grades, *key)))
+
+
 def block_generator(seed: int, profile_grade: int | str, bore_grade: int | str, block: int) -> np.random.Generator:
     """The generator of one block of one grade combination (the only source of randomness)."""
-    key = (GRADES.index(grade_name(profile_grade)[2:]), GRADES.index(grade_name(bore_grade)[2:]), int(block))
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
+    return _stream(seed, profile_grade, bore_grade, int(block))
 
 
 def pin_generator(seed: int, profile_grade: int | str, bore_grade: int | str, block: int) -> np.random.Generator:
     """The generator of one block's pin diameters (ring pins, output pins): a stream of its
     own beside the block's profile and bore errors, so that a study without toleranced
     pins draws what it always drew."""
-    key = (GRADES.index(grade_name(profile_grade)[2:]), GRADES.index(grade_name(bore_grade)[2:]), int(block), 1)
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=key))
+    return _stream(seed, profile_grade, bore_grade, int(block), 1)
 
 
 @dataclass(frozen=True)

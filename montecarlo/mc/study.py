@@ -121,9 +121,9 @@ class Study:
     def bore_offset(self, bore_grade: int) -> float:
         """The bores' smallest radial clearance error at a grade: half the fit's lower
         deviation (0 for ``H``) [mm]."""
-        if self.drive.output is None or self.bore_fit == "H":
+        if self.drive.output is None:
             return 0.0
-        return limit_deviations(f"{self.bore_fit}{bore_grade}", self.drive.output.bore_diameter)[0] / 2
+        return self.bore_offset_at(bore_zone(self.drive, bore_grade), bore_grade)
 
     def bore_offset_at(self, width: float, bore_grade: int) -> float:
         """:meth:`bore_offset` for a bore zone ``width`` [mm] between grades (the allowable

@@ -222,8 +222,8 @@ def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndar
     ----------
     input_angle : ndarray, shape (A,) or (S, A)
         ``φ1`` [rad].
-    profile_error : ndarray, shape (S, z1) or (S, N, z1)
-        ``δ_j`` [mm], or with each ring pin's shortfall ``(S, z1 + N)`` (:func:`case_errors`).
+    profile_error : ndarray, shape (S, z1) or (S, z1 + N)
+        ``δ_j`` [mm], or with each ring pin's shortfall (:func:`case_errors`).
     direction : {+1, -1}
         Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
     """
@@ -832,7 +832,6 @@ def _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at) -> 
             continue
         k, i = c[chosen], a[chosen]
         p, q = ends[k, i], ends[k, i + 1]
-        rows = np.arange(k.size)
         # f = side·(L_p − L_q): at most 0 where p binds, at least 0 where q does.
         lo, hi = turn[k, i].copy(), turn[k, i + 1].copy()
         f_lo = side * (limits[k, i, p] - limits[k, i, q])
@@ -849,7 +848,8 @@ def _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at) -> 
             xj = np.where((lo[j] < xj) & (xj < hi[j]), xj, 0.5 * (lo[j] + hi[j]))
             envelope = tooth_envelope(drive, xj[:, None], delta[k[j]], side).rotation[:, 0]
             limit, _, _ = bore_limits(drive, xj, -xj / z1 + envelope, clearance[k[j]], side)
-            f = side * (limit[rows[: j.size], p[j]] - limit[rows[: j.size], q[j]])
+            rows = np.arange(j.size)
+            f = side * (limit[rows, p[j]] - limit[rows, q[j]])
             point[j] = xj
             above = f > 0  # Illinois: the end kept twice running has its value halved
             f_lo[j] = np.where(above, np.where(sided[j] == 1, 0.5 * f_lo[j], f_lo[j]), f)
