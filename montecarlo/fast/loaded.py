@@ -220,13 +220,12 @@ class LoadedSolver:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _balance(n, gap, arm, coefficient, b_law, torque, force, logs, start):
+def _balance(n, gap, arm, coefficient, b_law, torque, force, logs):
     """The turn ``ψ`` beyond the first contact at which contacts ``0 .. n − 1`` (in the
     order of their gaps, the first's 0) carry ``torque`` [N·mm], ``Σ a_k F_k = T`` with
     ``a_k (ψ − g_k) = F_k (A_k − B ln F_k)`` (``B = 0``: the linear law, ``F = w/A``), and
-    its status. ``force`` holds each contact's force [N] (in: a start, 0 for none; out: at
-    the turn), ``logs`` their logs (where the force is positive). ``start`` > 0 is a start
-    for the turn; else the piecewise-linear balance with secant stiffnesses is."""
+    its status, from the piecewise-linear balance with secant stiffnesses. Out: ``force``,
+    each contact's force [N] at the turn, and ``logs``, their logs (where positive)."""
     # Any one contact alone carrying the torque bounds the turn from above (every other
     # contact helps); only the contacts whose gaps lie below that bound can carry.
     high = np.inf
@@ -258,36 +257,35 @@ def _balance(n, gap, arm, coefficient, b_law, torque, force, logs, start):
     for k in range(n):
         reference = max(reference, arm[k])
     log_reference = math.log(torque / reference)  # a typical force's log: a heavy contact's
-    psi = start
-    if not psi > 0.0:
-        # Piecewise linear with secant stiffnesses a²/(A − B ln F), the contacts taken in
-        # the order of their gaps; twice: with a typical force, then with each contact's.
+    psi = 0.0
+    # Piecewise linear with secant stiffnesses a²/(A − B ln F), the contacts taken in
+    # the order of their gaps; twice: with a typical force, then with each contact's.
+    for k in range(n):
+        logs[k] = log_reference
+    for sweep in range(1 if b_law == 0.0 else 2):
+        stiff = 0.0
+        moment = 0.0
         for k in range(n):
-            logs[k] = log_reference
-        for sweep in range(1 if b_law == 0.0 else 2):
-            stiff = 0.0
-            moment = 0.0
+            s = arm[k] * arm[k] / (coefficient[k] - b_law * logs[k])
+            stiff += s
+            moment += s * gap[k]
+            if stiff <= 0.0:  # a pin on the line of centres carries nothing
+                continue
+            psi = (torque + moment) / stiff
+            if k + 1 == n or gap[k + 1] >= psi:
+                break
+        if sweep == 0 and b_law != 0.0:
             for k in range(n):
-                s = arm[k] * arm[k] / (coefficient[k] - b_law * logs[k])
-                stiff += s
-                moment += s * gap[k]
-                if stiff <= 0.0:  # a pin on the line of centres carries nothing
-                    continue
-                psi = (torque + moment) / stiff
-                if k + 1 == n or gap[k + 1] >= psi:
-                    break
-            if sweep == 0 and b_law != 0.0:
-                for k in range(n):
-                    w = arm[k] * (psi - gap[k])
-                    if w > 0.0:
-                        logs[k] = math.log(w / (coefficient[k] - b_law * logs[k]))
-        for k in range(n):
-            w = arm[k] * (psi - gap[k])
-            if w > 0.0:
-                force[k] = w / (coefficient[k] - b_law * logs[k])
-                logs[k] = math.log(force[k])
-            else:
-                force[k] = 0.0
+                w = arm[k] * (psi - gap[k])
+                if w > 0.0:
+                    logs[k] = math.log(w / (coefficient[k] - b_law * logs[k]))
+    for k in range(n):
+        w = arm[k] * (psi - gap[k])
+        if w > 0.0:
+            force[k] = w / (coefficient[k] - b_law * logs[k])
+            logs[k] = math.log(force[k])
+        else:
+            force[k] = 0.0
     low = 0.0
     for _ in range(_ITERATIONS):
         total = 0.0
@@ -394,7 +392,6 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
         first = min(first, own) if side > 0 else max(first, own)
         arm[j] = (radius + g) * radius * sine / c
         law[j] = coefficient
-        force[j] = 0.0
     # In the order of their gaps (insertion: eight or so bores).
     for j in range(n_bores):
         g, a = side * (gap[j] - first), arm[j]
@@ -403,7 +400,7 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
             gap[i], arm[i] = gap[i - 1], arm[i - 1]
             i -= 1
         gap[i], arm[i] = g, a
-    turn, status = _balance(n_bores, gap, arm, law, b_law, torque, force, logs, 0.0)
+    turn, status = _balance(n_bores, gap, arm, law, b_law, torque, force, logs)
     return lam + first + side * turn, status
 
 
@@ -484,24 +481,12 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
                         cand_gap[i], cand_arm[i], cand_law[i] = cand_gap[i - 1], cand_arm[i - 1], cand_law[i - 1]
                         i -= 1
                     cand_gap[i], cand_arm[i], cand_law[i] = g, a, c
-                    force[k] = 0.0
                 sign = 1.0 if d == 0 else -1.0
-                psi = 0.0
                 for q in range(1 if d == 1 else 3):
                     torque = torques[q]
-                    start = 0.0
-                    if q == 2:  # from the half torque's turn, along its tangent
-                        slope = 0.0
-                        for k in range(m_count):
-                            w = cand_arm[k] * (psi - cand_gap[k])
-                            if w > 0.0:
-                                slope += (
-                                    cand_arm[k] ** 2 / (cand_law[k] - b_law - b_law * logs[k])
-                                    if b_law != 0.0
-                                    else cand_arm[k] ** 2 / cand_law[k]
-                                )
-                        start = psi + (torque - torques[1]) / slope if slope > 0.0 else 0.0
-                    psi, st = _balance(m_count, cand_gap, cand_arm, cand_law, b_law, torque, force, logs, start)
+                    # Each torque from its own piecewise-linear start: 4.4 iterations at T_r, where
+                    # the half torque's tangent took 6.7 (it overshoots once more pins close).
+                    psi, st = _balance(m_count, cand_gap, cand_arm, cand_law, b_law, torque, force, logs)
                     if st != OK:
                         status = st
                         break
@@ -525,9 +510,6 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
                             if force[k] > CARRYING * heaviest:
                                 carrying += 1
                         pins_min, pins_max = min(pins_min, carrying), max(pins_max, carrying)
-                    if q == 0:  # the half torque starts afresh
-                        for k in range(m_count):
-                            force[k] = 0.0
                 if status != OK:
                     break
             if status != OK:
