@@ -8,7 +8,7 @@ from scipy.optimize import minimize_scalar
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import actual_curve, case_errors, solve, tooth_envelope
+from montecarlo.model.kinematics import Placement, actual_curve, case_errors, solve, tooth_envelope
 from montecarlo.model.loaded import Load, solve_loaded
 from montecarlo.paper.reproduce import table1_drive
 
@@ -184,3 +184,203 @@ def test_evaluate_takes_pin_columns_as_the_offsets_they_are(tmp_path):
         done = subprocess.run(command, capture_output=True, text=True)
         assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
         assert f"column {column}" in done.stderr and not (tmp_path / "x.csv").exists()
+
+
+# --------------------------------------------------------------------------- pins' places, eccentricity
+
+
+def _in_place(drive, cases):
+    """A placement of every feature at its designed place, given explicitly as zeros."""
+    zeros = Placement(*(np.zeros((cases, drive.ring_pins)),) * 2, np.zeros(cases),
+                      *(np.zeros((cases, drive.output.output_pins)),) * 4)  # fmt: skip
+    assert Placement.of(drive, cases, pin_radial=0.0) is None  # zeros given are nothing moved
+    return zeros
+
+
+def test_pins_in_place_and_the_designed_eccentricity_change_nothing():
+    drive = table1_drive(43)
+    profile, bore, ring = _errors(drive, 3, seed=2)
+    plain = solve(drive, profile, bore, ring_error=ring)
+    placed = solve(drive, profile, bore, ring_error=ring, placement=_in_place(drive, 3))
+    for name in RIGID:
+        np.testing.assert_array_equal(getattr(plain, name), getattr(placed, name), err_msg=name)
+    # The contacts of rows that carry the places, all zero, are the designed ones bit for bit.
+    narrow = case_errors(drive, profile, ring)
+    wide = np.concatenate([narrow, np.zeros((3, 2 * drive.ring_pins + 1))], axis=1)
+    angles = np.linspace(0.0, 2 * np.pi, 97)
+    for direction in (+1, -1):
+        a, b = tooth_envelope(drive, angles, narrow, direction), tooth_envelope(drive, angles, wide, direction)
+        np.testing.assert_array_equal(a.rotation, b.rotation)
+        np.testing.assert_array_equal(a.rate, b.rate)
+
+
+def test_a_ring_turned_about_its_axis_turns_the_disc_with_it():
+    # Every pin moved on by the angle a (radial R(cos a − 1), tangential R sin a) is the
+    # drive turned by a: λ(φ1) = λ₀(φ1 − a) + a(1 + 1/z1), the figures over a turn unchanged.
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 2, seed=3)
+    a, r = 2e-4, drive.pin_circle_radius
+    turned = {"pin_radial": r * (np.cos(a) - 1.0), "pin_tangential": r * np.sin(a)}
+    angles = np.random.default_rng(3).uniform(0, 2 * np.pi, 6)
+    rows = case_errors(drive, profile, None, Placement.of(drive, 2, **turned))
+    for direction in (+1, -1):
+        moved = tooth_envelope(drive, angles, rows, direction).rotation
+        nominal = tooth_envelope(drive, angles - a, profile, direction).rotation
+        np.testing.assert_allclose(moved, nominal + a * (1 + 1 / drive.z1), rtol=0, atol=1e-13)
+    plain, moved = solve(drive, profile, bore), solve(drive, profile, bore, placement=Placement.of(drive, 2, **turned))
+    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin"):
+        np.testing.assert_allclose(getattr(moved, name), getattr(plain, name), rtol=1e-9, err_msg=name)
+
+
+def test_displaced_pins_and_eccentric_touch_the_disc_where_the_solver_says():
+    # Checked by distances to the disc's surface: with every pin off its place, the pin
+    # circle larger and the eccentricity short, at the solver's disc angle the carrying
+    # pin touches the surface and no pin cuts into it.
+    drive = Drive.from_module(9, 1.0, 0.3, 1.0)
+    rng = np.random.default_rng(5)
+    n = drive.ring_pins
+    delta = rng.uniform(0.006, 0.012, (1, drive.z1))
+    radial = 0.002 + rng.uniform(-0.002, 0.002, (1, n))
+    tangential = rng.uniform(-0.002, 0.002, (1, n))
+    shift = -0.0015
+    angles = rng.uniform(0, 2 * np.pi, 4)
+    rows = case_errors(drive, delta, None, Placement.of(drive, 1, pin_radial=radial, pin_tangential=tangential,
+                                                         eccentricity=shift))  # fmt: skip
+    envelope = tooth_envelope(drive, angles, rows, +1)
+    for phi, lag, carrier in zip(angles, envelope.rotation[0], envelope.pin[0], strict=True):
+        disc = lag - phi / drive.z1
+        centre = (drive.eccentricity + shift) * np.exp(1j * phi)
+        clearance = []
+        for k in range(n):
+            place = np.exp(2j * np.pi * k / n) * (drive.pin_circle_radius + radial[0, k] + 1j * tangential[0, k])
+            theta = (2 * np.pi * k / n + phi / drive.z1) % (2 * np.pi)
+            valley = int(np.rint(theta * drive.z1 / (2 * np.pi)))
+            near = min(_distance(drive, delta[0], (valley + j) % drive.z1, disc, centre, place) for j in (-1, 0))
+            clearance.append(near - drive.pin_radius)
+        clearance = np.array(clearance)
+        assert clearance[carrier] == pytest.approx(0.0, abs=1e-9)
+        assert clearance.min() > -1e-9
+
+
+def _first_order_play(drive, delta, radial=0.0, shift=0.0, count=88_000):
+    """Lost motion [arcmin] to first order in the errors, by its own closed form over a dense
+    scan of the input angle: a uniform profile offset ``delta``, every pin ``radial`` out,
+    the eccentricity ``shift`` short (< 0) or long, the bores without clearance.
+
+    Pin ``k`` at ``θ`` from the line of centres meets its flank along the normal through the
+    pitch point, ``u = (P_k − P)/L`` (``L = |P_k − P|``, ``P`` at ``N·e``), of lever arm
+    ``a = z1·e·R·sin θ / L`` about the disc's centre. A displacement ``d`` of the pin opens its
+    gap by ``d·u``: ``radial·(R − N·e·cos θ)/L`` for a pin moved out; ``−shift·(R cos θ − N·e)/L``
+    for the disc's centre moved out along the line of centres. The disc is free by the least
+    ``gap/a`` of either side's pins. A short eccentric also frees the flange: bore ``j``
+    (``γ_j`` from the eccentric, ``|O2 + i·x·r_j| <= e`` to first order) bounds the flange's turn
+    ``x`` against the disc by ``−shift/(r·sin γ_j)`` on the side of its sign."""
+    n, z1, e, r = drive.ring_pins, drive.z1, drive.eccentricity, drive.pin_circle_radius
+    phi = np.linspace(0.0, 2 * np.pi, count + 1)[:, None]
+    theta = 2 * np.pi * np.arange(n)[None, :] / n - phi
+    sine, cosine = np.sin(theta), np.cos(theta)
+    length = np.sqrt(r * r - 2 * r * n * e * cosine + (n * e) ** 2)
+    gap = delta + radial * (r - n * e * cosine) / length - shift * (r * cosine - n * e) / length
+    with np.errstate(divide="ignore"):
+        free = gap * length / (z1 * e * r * np.abs(sine))
+    play = np.where(sine > 1e-12, free, np.inf).min(1) + np.where(sine < -1e-12, free, np.inf).min(1)
+    if shift < 0:
+        out = drive.output
+        gamma = out.bore_angles[None, :] - phi * (1 + 1 / z1)
+        bolt = out.bolt_circle_diameter / 2
+        play = play - shift / bolt * (1 / np.sin(gamma).max(1) + 1 / (-np.sin(gamma)).max(1))
+    return play.max() * 10800 / np.pi
+
+
+def test_a_larger_pin_circle_alone_gives_its_first_order_lost_motion():
+    # The second-order rest falls with the error: 2.2e-5 relative at 0.3 µm, 2.3e-4 at 3 µm.
+    drive = table1_drive(43)
+    for dr, rel in ((0.0003, 5e-5), (0.003, 5e-4)):
+        out = Placement.of(drive, 1, pin_radial=dr)
+        alone = solve(drive, np.zeros((1, drive.z1)), np.zeros((1, 8)), placement=out).lost_motion_arcmin[0]
+        assert alone == pytest.approx(_first_order_play(drive, 0.0, radial=dr), rel=rel)
+
+
+def test_a_short_eccentric_gives_its_first_order_lost_motion():
+    # With a 3 µm profile offset (the room a shorter eccentric needs): 2.8e-4 relative at
+    # 1 µm short (the offset alone: 6e-5).
+    drive = table1_drive(43)
+    profile = np.full((1, drive.z1), 0.003)
+    eccentric = Placement.of(drive, 1, eccentricity=-0.001)
+    short = solve(drive, profile, np.zeros((1, 8)), placement=eccentric).lost_motion_arcmin[0]
+    plain = solve(drive, profile, np.zeros((1, 8))).lost_motion_arcmin[0]
+    assert short - plain > 0.15  # the eccentric's own part, some 0.16 arcmin
+    assert short == pytest.approx(_first_order_play(drive, 0.003, shift=-0.001), rel=1e-3)
+
+
+def test_a_pin_standing_into_the_disc_is_refused():
+    drive = table1_drive(43)
+    with pytest.raises(ValueError, match="no room"):
+        solve(drive, np.zeros((1, drive.z1)), np.zeros((1, 8)), placement=Placement.of(drive, 1, pin_radial=-0.002))
+
+
+def test_a_bolt_circle_larger_on_disc_and_flange_alike_is_that_drive():
+    # Bores and output pins all ρ out: exactly the drive whose bolt circle is 2ρ larger.
+    import dataclasses
+
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 2, seed=6)
+    rho = 0.05
+    out = Placement.of(drive, 2, bore_radial=rho, output_pin_radial=rho)
+    bolt = drive.output.bolt_circle_diameter + 2 * rho
+    wider = dataclasses.replace(drive, output=dataclasses.replace(drive.output, bolt_circle_diameter=bolt))
+    moved, other = solve(drive, profile, bore, placement=out), solve(wider, profile, bore)
+    for name in RIGID:
+        np.testing.assert_allclose(getattr(moved, name), getattr(other, name), rtol=1e-9, atol=1e-13, err_msg=name)
+
+
+def test_output_pins_turned_on_the_flange_turn_the_output_and_keep_the_lost_motion():
+    # Every output pin moved on by the angle a is the flange turned back by a: its range
+    # moves by −a at every input angle, and the lost motion over a turn stays. (Bores
+    # turned on the disc are not the same: they move the bores' play against the teeth'.)
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 2, seed=7)
+    a, r = 1e-4, drive.output.bolt_circle_diameter / 2
+    placement = Placement.of(drive, 2, output_pin_radial=r * (np.cos(a) - 1.0), output_pin_tangential=r * np.sin(a))
+    plain = solve(drive, profile, bore)
+    moved = solve(drive, profile, bore, placement=placement)
+    np.testing.assert_allclose(moved.lost_motion_arcmin, plain.lost_motion_arcmin, rtol=1e-9)
+    assert not np.allclose(moved.dphi_rad, plain.dphi_rad)  # held at ψ = 0, the flange is not where it was
+
+
+def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bore_allows():
+    # Against a direct test of every bore: the flange's largest and smallest turn at which
+    # each pin lies inside its bore, by bisection on the distances alone.
+    from montecarlo.model.kinematics import _Mechanism, _output_range
+
+    drive = table1_drive(43)
+    rng = np.random.default_rng(8)
+    n = drive.output.output_pins
+    parts = {name: rng.uniform(-0.004, 0.004, (1, n)) for name in
+             ("bore_radial", "bore_tangential", "output_pin_radial", "output_pin_tangential")}  # fmt: skip
+    placement = Placement.of(drive, 1, eccentricity=-0.002, **parts)
+    clearance = rng.uniform(0.01, 0.02, (1, n))
+    rows = case_errors(drive, np.zeros((1, drive.z1)), None, placement)
+    mechanism = _Mechanism.of(drive, clearance, rows, placement)
+    r = drive.output.bolt_circle_diameter / 2
+    beta = drive.output.bore_angles
+    bores = (r + parts["bore_radial"][0] + 1j * parts["bore_tangential"][0]) * np.exp(1j * beta)
+    pins = (r + parts["output_pin_radial"][0] + 1j * parts["output_pin_tangential"][0]) * np.exp(1j * beta)
+    reach = drive.eccentricity + clearance[0]
+
+    def fits(phi, disc, psi):
+        centres = (drive.eccentricity - 0.002) * np.exp(1j * phi) + np.exp(1j * disc) * bores
+        return np.all(np.abs(centres - np.exp(1j * psi) * pins) <= reach)
+
+    for phi in rng.uniform(0, 2 * np.pi, 3):
+        disc = -phi / drive.z1 + 1e-4
+        inside = disc  # the flange at the disc's angle: every pin near its bore's centre
+        assert fits(phi, disc, inside)
+        for side in (+1, -1):
+            lo, hi = inside, inside + side * 0.01
+            assert not fits(phi, disc, hi)
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if fits(phi, disc, mid) else (lo, mid)
+            found = _output_range(drive, np.array([[phi]]), np.array([[disc]]), mechanism, side)[0, 0]
+            assert found == pytest.approx(lo, abs=1e-12)

@@ -80,14 +80,38 @@ def flank(z1, n, r, e, direction, phi, pin, delta, start=np.nan):
         The contact's curve parameter [rad] and ``dθ/dφ1`` [-] (a start for the next angle).
     """
     pin_angle = 2.0 * math.pi * pin / n
-    return solve(z1, n, r, e, direction, phi, pin, delta, start, math.cos(phi), math.sin(phi),
-                 math.cos(pin_angle), math.sin(pin_angle), math.cos(phi / z1), math.sin(phi / z1))  # fmt: skip
+    px, py = r * math.cos(pin_angle), r * math.sin(pin_angle)
+    return solve(z1, n, r, e, direction, phi, pin, delta, start, math.cos(phi), math.sin(phi), px, py,
+                 math.cos(phi / z1), math.sin(phi / z1), e, True)  # fmt: skip
 
 
 @njit(cache=True)
-def solve(z1, n, r, e, direction, phi, pin, delta, start, cos_phi, sin_phi, cos_pin, sin_pin, cos_turn, sin_turn):
-    """:func:`flank` with the cosines and sines of ``φ1``, the pin's angle and ``φ1/z1``
-    given (shared by every pin at one angle, or every angle of one pin)."""
+def placed(r, n, pin, radial, tangential):
+    """Centre of ring pin ``pin`` moved ``radial`` out and ``tangential`` on (counter-
+    clockwise) from its place on the pin circle [mm], as (x, y)."""
+    angle = 2.0 * math.pi * pin / n
+    c, s = math.cos(angle), math.sin(angle)
+    return (r + radial) * c - tangential * s, (r + radial) * s + tangential * c
+
+
+@njit(cache=True)
+def flank_at(z1, n, r, e, direction, phi, pin, delta, radial, tangential, centre):
+    """:func:`flank` of a pin off its place (:func:`placed`) with the disc's centre at
+    ``centre`` from the input axis (the as-built eccentricity) [mm]; the disc's profile
+    is the designed one, of ``r`` and ``e``."""
+    px, py = placed(r, n, pin, radial, tangential)
+    designed = radial == 0.0 and tangential == 0.0 and centre == e
+    return solve(z1, n, r, e, direction, phi, pin, delta, np.nan, math.cos(phi), math.sin(phi), px, py,
+                 math.cos(phi / z1), math.sin(phi / z1), centre, designed)  # fmt: skip
+
+
+@njit(cache=True)
+def solve(z1, n, r, e, direction, phi, pin, delta, start, cos_phi, sin_phi, px, py, cos_turn, sin_turn, centre,
+          designed):  # fmt: skip
+    """:func:`flank` with the cosines and sines of ``φ1`` and ``φ1/z1`` given (shared by
+    every pin at one angle, or every angle of one pin), the pin's centre ``(px, py)`` and
+    the disc centre's distance from the input axis ``centre`` [mm] (``r`` and ``e`` are the
+    profile's); ``designed``: both where the drive's geometry puts them."""
     nominal = 2.0 * math.pi * pin / n + phi / z1
     valley = round(nominal * z1 / (2.0 * math.pi))
     offset = nominal - 2.0 * math.pi * valley / z1
@@ -98,10 +122,10 @@ def solve(z1, n, r, e, direction, phi, pin, delta, start, cos_phi, sin_phi, cos_
     else:
         lo, hi, theta = root, root + half, root + abs(offset)
     own = offset < 0.0 if direction > 0 else offset > 0.0
-    if own and delta == 0.0:  # the conjugate contact, λ ≡ 0 exactly (a 0/0 quotient near roots)
+    if own and delta == 0.0 and designed:  # the conjugate contact, λ ≡ 0 exactly (a 0/0 quotient near roots)
         return 0.0, 0.0, True, theta, 1.0 / z1
-    cx, cy = e * cos_phi, e * sin_phi
-    vx, vy = r * cos_pin - cx, r * sin_pin - cy  # P_k − O2
+    cx, cy = centre * cos_phi, centre * sin_phi
+    vx, vy = px - cx, py - cy  # P_k − O2
     rho2 = vx * vx + vy * vy
     # Plain Newton first: |Γ| is monotone along a flank, so a root inside it is the contact.
     guess = start if lo <= start <= hi else theta
@@ -168,10 +192,13 @@ def lobe(z1, n, direction, phi, pin):
 
 
 @njit(cache=True)
-def flanks(z1, n, r, e, direction, phi, pin, delta, rotation, rate):
-    """:func:`flank` over flat arrays ``phi``, ``pin``, ``delta`` into ``rotation``, ``rate``."""
+def flanks(z1, n, r, e, direction, phi, pin, delta, radial, tangential, centre, rotation, rate):
+    """:func:`flank_at` over flat arrays ``phi``, ``pin``, ``delta``, ``radial``,
+    ``tangential``, ``centre`` into ``rotation``, ``rate``."""
     for i in range(phi.size):
-        rotation[i], rate[i], _, _, _ = flank(z1, n, r, e, direction, phi[i], pin[i], delta[i])
+        rotation[i], rate[i], _, _, _ = flank_at(
+            z1, n, r, e, direction, phi[i], pin[i], delta[i], radial[i], tangential[i], centre[i]
+        )
 
 
 @njit(cache=True, nogil=True)
@@ -180,7 +207,9 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
 
     ``angles`` ``(S, A)`` [rad], ascending in each case, ``profile_error`` ``(S, z1 + N)``
     [mm]: each lobe's profile error, then each ring pin's radius shortfall, which pin ``k``
-    meets on lobe ``j`` as their sum (:func:`montecarlo.model.kinematics.case_errors`); into ``rotation``, ``rate`` and
+    meets on lobe ``j`` as their sum; or ``(S, z1 + 3N + 1)``, then also each pin's radial
+    and tangential displacement and the eccentricity's error
+    (:func:`montecarlo.model.kinematics.case_errors`); into ``rotation``, ``rate`` and
     ``carrier`` ``(S, A)``: the smallest ``λ`` (lag, ``direction`` +1) or the largest
     (lead, −1) over the pins, its ``dλ/dφ1`` and its pin
     (the lowest-numbered of equal ones). Each pin's contact starts Newton from the
@@ -190,16 +219,20 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
     count = angles.shape[1]
     pins = int(n)
     lobes = int(z1)
+    placing = profile_error.shape[1] > lobes + pins
     trig = np.empty((count, 4))
     for s in range(first, last):
+        centre = e + profile_error[s, lobes + 3 * pins] if placing else e
         for a in range(count):
             rotation[s, a], rate[s, a], carrier[s, a] = direction * np.inf, 0.0, 0
             phi = angles[s, a]
             trig[a, 0], trig[a, 1] = math.cos(phi), math.sin(phi)
             trig[a, 2], trig[a, 3] = math.cos(phi / z1), math.sin(phi / z1)
         for k in range(pins):
-            pin_angle = 2.0 * math.pi * k / n
-            cos_pin, sin_pin = math.cos(pin_angle), math.sin(pin_angle)
+            radial = profile_error[s, lobes + pins + k] if placing else 0.0
+            tangential = profile_error[s, lobes + 2 * pins + k] if placing else 0.0
+            px, py = placed(r, n, k, radial, tangential)
+            designed = radial == 0.0 and tangential == 0.0 and centre == e
             theta, slope, previous = np.nan, 0.0, np.nan
             value, value_rate = np.inf, 0.0
             for a in range(count):
@@ -208,8 +241,8 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
                     start = theta + slope * (phi - previous)
                     delta = profile_error[s, lobe(z1, n, direction, phi, k)] + profile_error[s, lobes + k]
                     value, value_rate, exists, theta, slope = solve(
-                        z1, n, r, e, direction, phi, k, delta, start, trig[a, 0], trig[a, 1], cos_pin, sin_pin,
-                        trig[a, 2], trig[a, 3],
+                        z1, n, r, e, direction, phi, k, delta, start, trig[a, 0], trig[a, 1], px, py,
+                        trig[a, 2], trig[a, 3], centre, designed,
                     )  # fmt: skip
                     previous = phi
                     if not exists:

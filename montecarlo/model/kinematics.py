@@ -128,21 +128,114 @@ def pair_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray 
     return profile_error[:, None, :] + np.asarray(ring_error, dtype=float)[:, :, None]
 
 
-def case_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None) -> np.ndarray:
-    """A case's errors as the exact solver carries them, one row ``(S, z1 + N)`` [mm]: each
-    lobe's profile error, then how much each ring pin's radius falls short (0 for None);
-    pin ``k`` meets lobe ``j`` at their sum (:func:`pair_errors`). A row already that wide
-    is returned as it is."""
+@dataclass(frozen=True)
+class Placement:
+    """How far each case's features sit from their designed places [mm] (docs/model.md §2.4):
+    the ring pins' centres out from the pin circle and on along it (counter-clockwise),
+    ``(S, N)``; the eccentricity's error (the disc centre's distance from the input axis less
+    ``e``), ``(S,)``; the bores' centres on the disc and the output pins' on the flange, out
+    from the bolt circle and on along it, ``(S, N_cs)``. The disc's profile is the designed
+    one, of ``R`` and ``e``; so is the reach ``e + Δd_j`` of a bore with its pin."""
+
+    pin_radial: np.ndarray
+    pin_tangential: np.ndarray
+    eccentricity: np.ndarray
+    bore_radial: np.ndarray
+    bore_tangential: np.ndarray
+    output_pin_radial: np.ndarray
+    output_pin_tangential: np.ndarray
+
+    @classmethod
+    def of(cls, drive: Drive, cases: int, **values: object) -> Placement | None:
+        """Each of :data:`PLACES` given as a scalar, ``(S,)`` or ``(S, count)`` (the eccentricity
+        a scalar or ``(S,)``), the rest 0; None where everything is in place. A ``ValueError``
+        names a value of the wrong shape or not finite."""
+        unknown = set(values) - set(PLACES)
+        if unknown:
+            raise ValueError(f"unknown placement {sorted(unknown)}")
+        bores = drive.output.output_pins if drive.output is not None else 0
+        arrays = {}
+        for name in PLACES:
+            value = values.get(name)
+            if name == "eccentricity":
+                array = np.broadcast_to(np.asarray(0.0 if value is None else value, dtype=float), (cases,)).copy()
+                if not np.all(np.isfinite(array)):
+                    raise ValueError("eccentricity must be finite [mm]")
+            elif name.startswith("pin_"):
+                array = _as_cases(0.0 if value is None else value, drive.ring_pins, name, cases, signed=True)
+            else:
+                if value is not None and bores == 0:
+                    raise ValueError(f"{name} needs an output mechanism")
+                array = _as_cases(0.0 if value is None else value, bores, name, cases, signed=True)
+            if array.shape[0] != cases:
+                raise ValueError(f"{name} has {array.shape[0]} cases, profile_error {cases}")
+            arrays[name] = array
+        if not any(np.any(array != 0) for array in arrays.values()):
+            return None
+        return cls(**arrays)
+
+    def __getitem__(self, index: object) -> Placement:
+        return Placement(**{name: getattr(self, name)[index] for name in PLACES})
+
+    @property
+    def ring_moved(self) -> bool:
+        """Whether a ring pin or the eccentric is off its place."""
+        return bool(np.any(self.pin_radial) or np.any(self.pin_tangential) or np.any(self.eccentricity))
+
+    @property
+    def bores_moved(self) -> bool:
+        """Whether a bore or an output pin is off its place."""
+        return bool(np.any(self.bore_radial) or np.any(self.bore_tangential) or np.any(self.output_pin_radial)
+                    or np.any(self.output_pin_tangential))  # fmt: skip
+
+
+PLACES = ("pin_radial", "pin_tangential", "eccentricity", "bore_radial", "bore_tangential", "output_pin_radial",
+          "output_pin_tangential")  # fmt: skip
+
+
+def case_errors(
+    drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None, placement: Placement | None = None
+) -> np.ndarray:
+    """A case's errors as the exact solver carries them, one row per case [mm]: each lobe's
+    profile error, then how much each ring pin's radius falls short (0 for None), ``(S,
+    z1 + N)``; pin ``k`` meets lobe ``j`` at their sum (:func:`pair_errors`). With a ring pin
+    or the eccentric off its place (:class:`Placement`), ``(S, z1 + 3N + 1)``: then each
+    pin's radial and tangential displacement and the eccentricity's error. A row already
+    that wide is returned as it is."""
     profile_error = np.asarray(profile_error, dtype=float)
-    if profile_error.shape[-1] == drive.z1 + drive.ring_pins:
+    z1, n = drive.z1, drive.ring_pins
+    if profile_error.shape[-1] in (z1 + n, z1 + 3 * n + 1):
         return profile_error
-    ring = np.zeros((profile_error.shape[0], drive.ring_pins)) if ring_error is None else ring_error
-    return np.concatenate([profile_error, np.asarray(ring, dtype=float)], axis=1)
+    s = profile_error.shape[0]
+    ring = np.zeros((s, n)) if ring_error is None else ring_error
+    parts = [profile_error, np.asarray(ring, dtype=float)]
+    if placement is not None and placement.ring_moved:
+        parts += [placement.pin_radial, placement.pin_tangential, placement.eccentricity[:, None]]
+    return np.concatenate(parts, axis=1)
+
+
+def placed(drive: Drive, errors: np.ndarray) -> bool:
+    """Whether case rows (:func:`case_errors`) carry the pins' places and the eccentricity."""
+    return errors.shape[-1] > drive.z1 + drive.ring_pins
+
+
+def _displaced(drive: Drive, errors: np.ndarray) -> np.ndarray:
+    """Which cases ``(S,)`` have a pin off its place or the eccentricity off."""
+    if not placed(drive, errors):
+        return np.zeros(errors.shape[0], bool)
+    return np.any(errors[:, drive.z1 + drive.ring_pins :] != 0, axis=1)
+
+
+def centre_distance(drive: Drive, errors: np.ndarray) -> np.ndarray:
+    """The as-built eccentricity of each case ``(S,)`` [mm] (:func:`case_errors`)."""
+    if not placed(drive, errors):
+        return np.full(errors.shape[0], drive.eccentricity)
+    return drive.eccentricity + errors[:, drive.z1 + 3 * drive.ring_pins]
 
 
 def _offset_range(drive: Drive, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The least and the largest offset any pin meets on any lobe, per case ``(S,)``."""
-    lobes, ring = errors[:, : drive.z1], errors[:, drive.z1 :]
+    lobes, ring = errors[:, : drive.z1], errors[:, drive.z1 : drive.z1 + drive.ring_pins]
     return lobes.min(axis=1) + ring.min(axis=1), lobes.max(axis=1) + ring.max(axis=1)
 
 
@@ -185,25 +278,43 @@ def pin_contact(
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
     lobe = contact_lobe(drive, input_angle, pin, direction)
     offset = profile_error[case, lobe]
-    if profile_error.shape[1] > drive.z1:  # and the pin's own shortfall
-        offset = offset + profile_error[case, drive.z1 + pin]
-    return flank_contact(drive, input_angle, pin, offset, direction)
+    z1, n = drive.z1, drive.ring_pins
+    if profile_error.shape[1] > z1:  # and the pin's own shortfall
+        offset = offset + profile_error[case, z1 + pin]
+    if not placed(drive, profile_error):
+        return flank_contact(drive, input_angle, pin, offset, direction)
+    place = (profile_error[case, z1 + n + pin], profile_error[case, z1 + 2 * n + pin], profile_error[case, z1 + 3 * n])
+    return flank_contact(drive, input_angle, pin, offset, direction, place)
 
 
 def flank_contact(
-    drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
+    drive: Drive,
+    input_angle: np.ndarray,
+    pin: np.ndarray,
+    lobe_error: np.ndarray,
+    direction: int,
+    place: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> _Contact:
-    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm].
+    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm],
+    and the pin's radial and tangential displacement and the eccentricity's error (None: as
+    designed) (:func:`case_errors`).
 
-    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank`).
+    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank_at`).
     """
-    input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
+    radial, tangential, centre = (0.0, 0.0, 0.0) if place is None else place
+    input_angle, pin, delta, radial, tangential, centre = np.broadcast_arrays(
+        input_angle, pin, lobe_error, radial, tangential, centre
+    )
     shape = delta.shape
     rotation, rate = np.empty(delta.size), np.empty(delta.size)
+
+    def flat(values, kind=float):  # a writeable copy where broadcast
+        return np.array(values, dtype=kind, order="C").ravel()
+
     contact.flanks(
         float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
-        np.require(input_angle, float, ["C", "W"]).ravel(), np.require(pin, np.int64, ["C", "W"]).ravel(),
-        np.require(delta, float, ["C", "W"]).ravel(), rotation, rate,
+        flat(input_angle), flat(pin, np.int64), flat(delta), flat(radial), flat(tangential),
+        drive.eccentricity + flat(centre), rotation, rate,
     )  # fmt: skip
     return _Contact(rotation.reshape(shape), rate.reshape(shape))
 
@@ -376,33 +487,94 @@ def _bore_geometry(drive: Drive) -> tuple[np.ndarray, float]:
 
 
 def bore_limits(
-    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
+    drive: Drive,
+    input_angle: np.ndarray,
+    disc_angle: np.ndarray,
+    clearance: np.ndarray,
+    side: int,
+    eccentricity: np.ndarray | float | None = None,
+    bores: np.ndarray | None = None,
+    pins: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each bore's own limit of the output-flange rotation ``ψ`` [rad], ``(..., N_cs)``.
 
-    Bore ``j`` allows ``|O2 + Rot(φ2) r_j − Rot(ψ) r_j| <= e + Δd_j`` (docs/model.md §5.2), an
+    Bore ``j`` allows ``|O2 + Rot(φ2) b_j − Rot(ψ) p_j| <= e + Δd_j`` (docs/model.md §5.2), an
     interval ``m_j ± h_j`` of ``ψ`` in closed form; ``side`` +1 gives its upper end, −1 its
-    lower. ``clearance`` broadcasts against ``(..., N_cs)``. Also returns the bore centres
-    ``A_j`` and the pins' nominal positions ``r_j`` (complex) [mm].
+    lower. ``clearance`` broadcasts against ``(..., N_cs)``; ``eccentricity``, the as-built
+    ``|O2|`` (default ``e``), against ``input_angle`` (the reach ``e + Δd_j`` is the bore's
+    and the pin's, of the designed ``e``); ``bores`` and ``pins``, the bores' centres ``b_j``
+    on the disc and the pins' ``p_j`` on the flange (complex [mm], default both ``r_j`` on the
+    bolt circle), against ``(..., N_cs)``. Also returns the bore centres ``A_j`` and the pins'
+    ``p_j`` (complex) [mm].
     """
-    bores, radius = _bore_geometry(drive)
-    centre = drive.eccentricity * np.exp(1j * input_angle)[..., None]
-    a = centre + np.exp(1j * disc_angle)[..., None] * bores  # bore centres, (..., N_cs)
+    nominal, radius = _bore_geometry(drive)
+    distance = drive.eccentricity if eccentricity is None else np.asarray(eccentricity)
+    centre = (distance * np.exp(1j * input_angle))[..., None]
+    a = centre + np.exp(1j * disc_angle)[..., None] * (nominal if bores is None else bores)  # bore centres
     reach = drive.eccentricity + clearance
-    cos_half = (np.abs(a) ** 2 + radius**2 - reach**2) / (2 * np.abs(a) * radius)
+    if pins is None:
+        pins, length = nominal, radius
+    else:
+        length = np.abs(pins)
+    cos_half = (np.abs(a) ** 2 + length**2 - reach**2) / (2 * np.abs(a) * length)
     half = np.arccos(np.clip(cos_half, -1.0, 1.0))
-    middle = np.angle(a * np.conj(bores))
-    return middle + side * half, a, bores
+    middle = np.angle(a * np.conj(pins))
+    return middle + side * half, a, pins
+
+
+@dataclass(frozen=True)
+class _Mechanism:
+    """Each case's output mechanism as built: the bores' whole radial clearance ``(S, N_cs)``
+    [mm], the disc centre's distance from the input axis ``(S,)`` [mm] and, where a bore or
+    a pin is off its place, the bores' centres on the disc and the pins' on the flange
+    (complex, ``(S, N_cs)`` [mm]; None: on the bolt circle as designed)."""
+
+    clearance: np.ndarray
+    eccentricity: np.ndarray
+    bores: np.ndarray | None = None
+    pins: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, drive: Drive, clearance: np.ndarray, delta: np.ndarray, placement: Placement | None) -> _Mechanism:
+        centre = centre_distance(drive, delta)
+        if placement is None or not placement.bores_moved:
+            return cls(clearance, centre)
+        radius = drive.output.bolt_circle_diameter / 2
+        turn = np.exp(1j * drive.output.bore_angles)
+        bores = (radius + placement.bore_radial + 1j * placement.bore_tangential) * turn
+        pins = (radius + placement.output_pin_radial + 1j * placement.output_pin_tangential) * turn
+        return cls(clearance, centre, bores, pins)
+
+    def __getitem__(self, index: object) -> _Mechanism:
+        def take(values):
+            return None if values is None else values[index]
+
+        return _Mechanism(self.clearance[index], self.eccentricity[index], take(self.bores), take(self.pins))
+
+    def limits(self, drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, side: int) -> np.ndarray:
+        """:func:`bore_limits` of each case at angles ``(S,)`` or ``(S, A)``: ``(S[, A], N_cs)``."""
+        if np.ndim(input_angle) == 2:
+
+            def per(values):
+                return None if values is None else values[:, None, :]
+
+            return bore_limits(drive, input_angle, disc_angle, self.clearance[:, None, :], side,
+                               self.eccentricity[:, None], per(self.bores), per(self.pins))[0]  # fmt: skip
+        return bore_limits(drive, input_angle, disc_angle, self.clearance, side, self.eccentricity, self.bores,
+                           self.pins)[0]  # fmt: skip
 
 
 def _output_range(
-    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, clearance: np.ndarray, side: int
+    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, mechanism: _Mechanism | np.ndarray, side: int
 ) -> np.ndarray:
     """Extreme output-flange rotation ``ψ`` that every bore allows [rad]: the smallest upper
     limit of :func:`bore_limits` (``side`` +1), or the largest lower one (−1). Shapes:
-    angles ``(S, A)``, clearance ``(S, N_cs)``.
+    angles ``(S, A)``; the mechanism (:class:`_Mechanism`, or the bores' clearance ``(S, N_cs)``
+    of a drive as designed).
     """
-    limits, _, _ = bore_limits(drive, input_angle, disc_angle, clearance[:, None, :], side)
+    if not isinstance(mechanism, _Mechanism):
+        mechanism = _Mechanism(mechanism, np.full(mechanism.shape[0], drive.eccentricity))
+    limits = mechanism.limits(drive, input_angle, disc_angle, side)
     return limits.min(-1) if side > 0 else limits.max(-1)
 
 
@@ -493,6 +665,7 @@ def solve(
     bore_error: object = None,
     *,
     ring_error: object = None,
+    placement: Placement | None = None,
     angles_per_pitch: int = 48,
     turns: int = 1,
 ) -> Solution:
@@ -526,13 +699,18 @@ def solve(
     ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s, signed=True)
     if ring is not None and ring.shape[0] != s:
         raise ValueError(f"ring_error has {ring.shape[0]} cases, profile_error {s}")
-    delta = case_errors(drive, lobes, ring)
+    delta = case_errors(drive, lobes, ring, placement)
     least, largest = _offset_range(drive, delta)
     if np.any(least < 0):
         raise ValueError("a ring pin oversize by more than its lobe's profile error stands into the disc")
-    if np.any(largest >= max_profile_error(drive)):
-        raise ValueError("profile_error must be below half the eccentricity: the model is a small-error model")
-    uniform = bool(np.all(lobes == lobes[:, :1])) and (ring is None or bool(np.all(ring == ring[:, :1])))
+    moved = np.abs(delta[:, z1 + n :]).max(axis=1, initial=0.0)
+    if np.any(largest + moved >= max_profile_error(drive)):
+        raise ValueError(
+            "profile_error (with the pins' and the eccentric's displacements) must be below half the eccentricity: "
+            "the model is a small-error model"
+        )
+    each = (lobes, ring) if placement is None else (lobes, ring, placement.pin_radial, placement.pin_tangential)
+    uniform = all(value is None or bool(np.all(value == value[:, :1])) for value in each)
     pitch = 2 * np.pi / n
     if uniform:  # the ratio repeats every pitch (docs/model.md §4)
         grid = np.linspace(0.0, pitch, angles_per_pitch + 1)
@@ -541,6 +719,13 @@ def solve(
 
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
+    if _displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
+        room = lag.rotation - tooth_envelope(drive, cycle_grid, delta, -1).rotation
+        if np.any(room.min(axis=1) < -1e-12):
+            raise ValueError(
+                "the ring pins' places and the eccentricity leave the disc no room: a pin stands into it "
+                "(more profile modification, or smaller displacements)"
+            )
     switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
     deviation = fluctuation_of(lag.rate, z1).max(axis=1)
     if switches.case.size:
@@ -562,15 +747,16 @@ def solve(
         clearance = clearance + drive.designed_bore_clearance
         if np.any(clearance < 0):
             raise ValueError("a bore tighter than its pin's orbit (d_cs + 2e) cannot let the pin turn")
+        mechanism = _Mechanism.of(drive, clearance, delta, placement)
         phi0 = _phase_a(drive, delta)
-        dphi = _phase_b(drive, delta, clearance, phi0) - phi0
+        dphi = _phase_b(drive, delta, mechanism, phi0) - phi0
         if uniform:
-            lost_motion = _lost_motion_uniform(drive, delta, clearance, lag, grid)
+            lost_motion = _lost_motion_uniform(drive, delta, mechanism, lag, grid)
         else:
             turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
             turn_lag = lag if turns == 1 else tooth_envelope(drive, turn, delta, +1)
             lead = tooth_envelope(drive, turn, delta, -1)
-            lost_motion = _lost_motion(drive, delta, clearance, turn, turn_lag.rotation, lead.rotation, periodic=False)
+            lost_motion = _lost_motion(drive, delta, mechanism, turn, turn_lag.rotation, lead.rotation, periodic=False)
         lost_motion = lost_motion * ARCMIN_PER_RAD
 
     return Solution(
@@ -643,23 +829,31 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
     if not converged.all():
         raise SolverError("phase A (φ0) did not converge")
     # Without profile error a tooth touches at once (λ = 0 up to round-off).
-    return np.where(largest == 0, 0.0, phi0)
+    return np.where((largest == 0) & ~_displaced(drive, delta), 0.0, phi0)
 
 
-def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.ndarray) -> np.ndarray:
+def _phase_b(drive: Drive, delta: np.ndarray, mechanism: _Mechanism, phi0: np.ndarray) -> np.ndarray:
     """Input angle of the first driving-pin contact, output held, disc driven [rad].
 
-    Root of ``max_j |O2 + Rot(φ2) r_f,j − r_cs,j| − (e + Δd_j)`` (the seed's eq. 2).
+    Root of ``max_j |O2 + Rot(φ2) b_j − p_j| − (e + Δd_j)`` (the seed's eq. 2; ``b_j`` the
+    bore's centre on the disc, ``p_j`` the pin's on the flange). A bore that touches its pin
+    already at ``φ0`` (no clearance, or one taken up by the parts' places) drives at once.
     """
     z1, e = drive.z1, drive.eccentricity
-    bores, radius = _bore_geometry(drive)
+    nominal, radius = _bore_geometry(drive)
+    built, clearance = mechanism.eccentricity, mechanism.clearance
 
     def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         env = _at_angle(drive, phi, delta[i], +1)
         disc = env.rotation - phi / z1
         ddisc = env.rate - 1.0 / z1
-        centre = e * np.exp(1j * phi)[:, None]
-        gap = centre + (np.exp(1j * disc)[:, None] - 1.0) * bores  # bore centre − pin centre
+        centre = (built[i] * np.exp(1j * phi))[:, None]
+        if mechanism.bores is None:
+            bores = nominal
+            gap = centre + (np.exp(1j * disc)[:, None] - 1.0) * bores  # bore centre − pin centre
+        else:
+            bores = mechanism.bores[i]
+            gap = centre + np.exp(1j * disc)[:, None] * bores - mechanism.pins[i]
         dgap = 1j * centre + 1j * np.exp(1j * disc)[:, None] * bores * ddisc[:, None]
         distance = np.abs(gap)
         g = distance - e - clearance[i]
@@ -667,13 +861,25 @@ def _phase_b(drive: Drive, delta: np.ndarray, clearance: np.ndarray, phi0: np.nd
         dg = _dot(gap, dgap) / distance
         return np.take_along_axis(g, j, 1)[:, 0], np.take_along_axis(dg, j, 1)[:, 0]
 
-    step = 2 * clearance.max(axis=1) * z1 / radius + 1e-9
-    hi = _expand(fdf, phi0, phi0 + step, positive=True)
-    phi, converged = rtsafe(fdf, phi0, hi, 0.5 * (phi0 + hi), _ANGLE_TOL)
-    if not converged.all():
-        raise SolverError("phase B (Δφ) did not converge")
-    # A bore without clearance touches its pin at once: |O2| = e when φ2 = 0.
-    return np.where(clearance.min(axis=1) == 0, phi0, phi)
+    everything = np.arange(phi0.size)
+    at_once = (clearance.min(axis=1) == 0) & (built == e) & (mechanism.bores is None)
+    if mechanism.bores is not None or np.any(built != e):
+        at_once |= fdf(phi0, everything)[0] >= 0
+    phi = phi0.copy()
+    rest = np.flatnonzero(~at_once)
+    if rest.size:
+        lo = phi0[rest]
+        step = 2 * clearance[rest].max(axis=1) * z1 / radius + 1e-9
+
+        def part(x: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return fdf(x, rest[i])
+
+        hi = _expand(part, lo, lo + step, positive=True)
+        root, converged = rtsafe(part, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
+        if not converged.all():
+            raise SolverError("phase B (Δφ) did not converge")
+        phi[rest] = root
+    return phi
 
 
 def _expand(
@@ -718,17 +924,26 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
     """
     r, e, n, z1 = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins, drive.z1
     start, stop = float(grid[0]), float(grid[-1])
-    pin_angle = 2 * np.pi * np.arange(n) / n
-    # The pin opposite the eccentric passes a tip at φ1 = α_k + π, once per turn.
-    passes = pin_angle[:, None] + np.pi + 2 * np.pi * np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)[None, :]
-    passes = passes.ravel()  # (P,)
-    pin = np.arange(n).repeat(passes.size // n)
-    theta = pin_angle[pin] + passes / z1
-    lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
     delta = case_errors(drive, delta)
+    turns = np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)
+    pin = np.arange(n).repeat(turns.size)  # (P,)
+    laps = 2 * np.pi * np.tile(turns, n)
+    if placed(drive, delta):  # each pin's own distance and angle from the ring's axis, (S, N)
+        nominal = 2 * np.pi * np.arange(n) / n
+        radial, tangential = delta[:, z1 + n : z1 + 2 * n], delta[:, z1 + 2 * n : z1 + 3 * n]
+        distance, pin_angle = np.hypot(r + radial, tangential), nominal + np.arctan2(tangential, r + radial)
+        centre = centre_distance(drive, delta)[:, None]
+    else:
+        distance, pin_angle, centre = np.full((1, n), r), 2 * np.pi * np.arange(n)[None, :] / n, e
+    # The pin opposite the eccentric passes a tip at φ1 = α_k + π, once per turn.
+    passes = pin_angle[:, pin] + np.pi + laps  # (S or 1, P)
+    theta = 2 * np.pi * pin / n + (2 * np.pi * pin / n + np.pi + laps) / z1
+    lobe = np.floor(theta * z1 / (2 * np.pi)).astype(np.int64) % z1
     tip_radius = r + e - (delta[:, lobe] + delta[:, z1 + pin])  # (S, P)
-    cosine = np.clip((r * r + e * e - tip_radius**2) / (2 * r * e), -1.0, 1.0)
+    rho = distance[:, pin]
+    cosine = np.clip((rho * rho + centre * centre - tip_radius**2) / (2 * rho * centre), -1.0, 1.0)
     half_width = np.pi - np.arccos(cosine)  # ρ_k >= tip radius within ± this of the pass
+    passes = np.broadcast_to(passes, half_width.shape)
     events = np.concatenate([passes - half_width, passes + half_width], axis=1)
     step = 1e-9  # [rad] either side of the event
     events = np.concatenate([events - step, events + step], axis=1)
@@ -738,20 +953,20 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
 
 
 def _lost_motion_uniform(
-    drive: Drive, delta: np.ndarray, clearance: np.ndarray, lag_cycle: _Envelope, cycle_grid: np.ndarray
+    drive: Drive, delta: np.ndarray, mechanism: _Mechanism, lag_cycle: _Envelope, cycle_grid: np.ndarray
 ) -> np.ndarray:
     """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle."""
     n = drive.ring_pins
     turn = np.linspace(0.0, 2 * np.pi, n * (cycle_grid.size - 1) + 1)
     lag = _tile(lag_cycle.rotation, n)
     lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
-    return _lost_motion(drive, delta, clearance, np.broadcast_to(turn, lag.shape), lag, lead, periodic=True)
+    return _lost_motion(drive, delta, mechanism, np.broadcast_to(turn, lag.shape), lag, lead, periodic=True)
 
 
 def _lost_motion(
     drive: Drive,
     delta: np.ndarray,
-    clearance: np.ndarray,
+    mechanism: _Mechanism,
     turn: np.ndarray,
     lag: np.ndarray,
     lead: np.ndarray,
@@ -767,10 +982,16 @@ def _lost_motion(
     """
     z1 = drive.z1
     nominal = -turn / z1
-    upper, _, _ = bore_limits(drive, turn, nominal + lag, clearance[:, None, :], +1)  # (S, A, N_cs)
-    lower, _, _ = bore_limits(drive, turn, nominal + lead, clearance[:, None, :], -1)
+    upper = mechanism.limits(drive, turn, nominal + lag, +1)  # (S, A, N_cs)
+    lower = mechanism.limits(drive, turn, nominal + lead, -1)
     top, bottom = upper.min(-1), lower.max(-1)
     grid_play = top - bottom
+    moved = _displaced(drive, delta) | (mechanism.bores is not None)
+    if np.any(moved & (grid_play.min(axis=1) < -1e-12)):  # no output angle fits every bore
+        raise ValueError(
+            "the eccentricity and the bores' and output pins' places leave the output pins no room in their bores "
+            "at some input angle (displacements larger than the bores' clearance takes up)"
+        )
     best = grid_play.max(axis=1)
     # Every grid maximum whose neighbourhood can hold more than the largest grid value:
     # between grid points a peak rises above its grid point by at most about the play's
@@ -789,18 +1010,18 @@ def _lost_motion(
         lag_at = tooth_envelope(drive, phi, delta[which], +1).rotation
         lead_at = tooth_envelope(drive, phi, delta[which], -1).rotation
         nominal = -phi / z1
-        return _output_range(drive, phi, nominal + lag_at, clearance[which], +1) - _output_range(
-            drive, phi, nominal + lead_at, clearance[which], -1
+        return _output_range(drive, phi, nominal + lag_at, mechanism[which], +1) - _output_range(
+            drive, phi, nominal + lead_at, mechanism[which], -1
         )
 
     # The peak is often a kink of an envelope: 1e-9 rad there is ~1e-12 rad of play.
     refined = _golden_max(lambda phi: at(phi, case), lo, hi, 1e-9)
     np.maximum.at(best, case, refined)
-    _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at)
+    _kinks(drive, delta, mechanism, turn, lag, lead, upper, lower, best, at)
     return best
 
 
-def _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at) -> None:
+def _kinks(drive, delta, mechanism, turn, lag, lead, upper, lower, best, at) -> None:
     """Raise ``best`` to the play at every kink where the bore that binds changes and that
     can reach it: the least upper limit and the largest lower one have a kink there, whose
     sides can be as steep as a square root where a bore's range closes (§5.2), so that it
@@ -847,7 +1068,7 @@ def _kinks(drive, delta, clearance, turn, lag, lead, upper, lower, best, at) -> 
                 xj = (lo[j] * f_hi[j] - hi[j] * f_lo[j]) / (f_hi[j] - f_lo[j])
             xj = np.where((lo[j] < xj) & (xj < hi[j]), xj, 0.5 * (lo[j] + hi[j]))
             envelope = tooth_envelope(drive, xj[:, None], delta[k[j]], side).rotation[:, 0]
-            limit, _, _ = bore_limits(drive, xj, -xj / z1 + envelope, clearance[k[j]], side)
+            limit = mechanism[k[j]].limits(drive, xj, -xj / z1 + envelope, side)
             rows = np.arange(j.size)
             f = side * (limit[rows, p[j]] - limit[rows, q[j]])
             point[j] = xj
