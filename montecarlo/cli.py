@@ -73,6 +73,12 @@ input columns (one row per drive; units in the names):
   bore_error_mm              radial clearance of every bore beyond nominal [mm], default 0
   output_pin_error_mm        how much every output pin's radius falls short [mm], default 0;
                              with bore_error_mm not negative
+  pin_circle_error_mm        the ring pins' circle's radius beyond nominal [mm], default 0
+  eccentricity_error_mm      the as-built eccentricity less the designed one [mm], default 0
+  bore_circle_error_mm, bolt_circle_error_mm
+                             the radius of the bores' circle on the disc and of the output
+                             pins' on the flange beyond the bolt circle's [mm], default 0
+                             (docs/model.md §2.4: the profile stays the designed one)
   rated_torque_nm, face_width_mm
                              the load [N·m, mm] (docs/model.md §8); with them, optionally
   test_torque_nm             [N·m], default 3 % of rated

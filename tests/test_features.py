@@ -384,3 +384,57 @@ def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bor
                 lo, hi = (mid, hi) if fits(phi, disc, mid) else (lo, mid)
             found = _output_range(drive, np.array([[phi]]), np.array([[disc]]), mechanism, side)[0, 0]
             assert found == pytest.approx(lo, abs=1e-12)
+
+
+def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_path):
+    import csv
+    import subprocess
+    import sys
+
+    drive = table1_drive(43)
+    head = "z1,module_mm,addendum_factor,pin_factor,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,"
+    head += "bore_diameter_mm,profile_error_mm,pin_circle_error_mm,eccentricity_error_mm,bore_circle_error_mm,"
+    head += "bolt_circle_error_mm,rated_torque_nm,face_width_mm\n"
+    cells = "43,3,0.25,1,8,20,80,22.25,"
+    rows = ["0,0.0003,,,,,", "0.003,,-0.001,,,,", "0.003,,,0.02,0.02,,", "0.003,0.001,-0.0005,0.0002,,300,10"]
+    source, target = tmp_path / "cases.csv", tmp_path / "out.csv"
+    source.write_text(head + "".join(cells + row + "\n" for row in rows), encoding="utf-8")
+    done = subprocess.run([sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(target)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    with target.open(encoding="utf-8") as f:
+        out = [{k: float(v) for k, v in row.items() if v} for row in csv.DictReader(f)]
+    assert out[0]["lost_motion_arcmin"] == pytest.approx(_first_order_play(drive, 0.0, radial=0.0003), rel=5e-5)
+    assert out[1]["lost_motion_arcmin"] == pytest.approx(_first_order_play(drive, 0.003, shift=-0.001), rel=1e-3)
+    # Bores and pins 20 µm out alike: the drive with a bolt circle 40 µm larger.
+    import dataclasses
+
+    wider = dataclasses.replace(drive, output=dataclasses.replace(drive.output, bolt_circle_diameter=80.04))
+    same = solve(wider, np.full((1, 43), 0.003), np.zeros((1, 8)))
+    assert out[2]["lost_motion_arcmin"] == pytest.approx(same.lost_motion_arcmin[0], rel=1e-9)
+    placement = Placement.of(drive, 1, pin_radial=0.001, eccentricity=-0.0005, bore_radial=0.0002)
+    loaded = solve_loaded(drive, np.full((1, 43), 0.003), np.zeros((1, 8)), Load(300.0, 10.0), placement=placement)
+    assert out[3]["loaded_lost_motion_arcmin"] == pytest.approx(loaded["loaded_lost_motion_arcmin"][0], rel=1e-9)
+    for bad, column in (("0,-0.001,,,,,", "pin_circle_error_mm"), ("0,,0.001,,,,", "eccentricity_error_mm")):
+        source.write_text(head + cells + bad + "\n", encoding="utf-8")
+        command = [sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(tmp_path / "x.csv")]
+        done = subprocess.run(command, capture_output=True, text=True)
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert f"column {column}" in done.stderr and not (tmp_path / "x.csv").exists()
+
+
+def test_the_loaded_drive_takes_the_places():
+    # As the test torque falls the loaded lost motion tends to the rigid one, places and all;
+    # and a pin circle larger by 3 µm frees the loaded drive as it frees the rigid one.
+    drive = table1_drive(43)
+    profile, bore, _ = _errors(drive, 1, seed=9)
+    profile += 0.002  # room for the eccentric
+    placement = Placement.of(drive, 1, pin_radial=0.002, eccentricity=-0.001, bore_tangential=0.003)
+    rigid = solve(drive, profile, bore, placement=placement).lost_motion_arcmin[0]
+    small = Load(rated_torque_nm=300.0, face_width_mm=10.0, test_torque_nm=0.003)
+    # The loaded grid's largest play (16 angles a pitch) can only fall short of the rigid
+    # solver's refined peak, here a narrow kink where the binding bore changes: by 2.9e-4.
+    loaded = solve_loaded(drive, profile, bore, small, 16, placement=placement)["loaded_lost_motion_arcmin"][0]
+    plain = solve_loaded(drive, profile, bore, small, 16)["loaded_lost_motion_arcmin"][0]
+    assert rigid * (1 - 1e-3) < loaded <= rigid * (1 + 1e-6)
+    assert loaded - plain > 0.1

@@ -13,6 +13,11 @@ mechanism with a uniform bore clearance. Columns (units in the names):
   bore_diameter_mm`` (all four or none), ``bore_error_mm`` (radial clearance of
   every bore beyond nominal, default 0) and ``output_pin_error_mm`` (how much every
   output pin's radius falls short, added to its bore's clearance; together not negative);
+- optionally the parts' places (docs/model.md §2.4), each uniform over its parts:
+  ``pin_circle_error_mm`` (the ring pins' circle's radius beyond nominal: every pin that
+  much out), ``eccentricity_error_mm`` (the as-built eccentricity less the designed one),
+  ``bore_circle_error_mm`` and ``bolt_circle_error_mm`` (the radius of the bores' circle on
+  the disc and of the output pins' on the flange, beyond the bolt circle's);
 - optionally the load (docs/model.md §8): ``rated_torque_nm`` and ``face_width_mm``,
   with ``test_torque_nm`` (default 3 % of rated), ``contact_law`` (``hertz`` or
   ``linear``), ``contact_stiffness_n_per_mm`` (linear only), ``youngs_modulus_mpa`` and
@@ -33,14 +38,19 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import Drive
-from ..model.kinematics import max_profile_error, solve
+from ..model.kinematics import Placement, max_profile_error, solve
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import Load, LoadError, solve_loaded
 from .drive_keys import DRIVE_KEYS, LOAD_KEYS, MECHANISM, read_drive, read_load
 from .files import atomic_write, output_path
 from .text import ENCODING, decimal
 
-KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", "ring_pin_error_mm", "output_pin_error_mm", *LOAD_KEYS)
+PLACES = {  # column: Placement field
+    "pin_circle_error_mm": "pin_radial", "eccentricity_error_mm": "eccentricity",
+    "bore_circle_error_mm": "bore_radial", "bolt_circle_error_mm": "output_pin_radial",
+}  # fmt: skip
+KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", "ring_pin_error_mm", "output_pin_error_mm", *PLACES,
+         *LOAD_KEYS)  # fmt: skip
 RESULTS = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
 
 
@@ -58,6 +68,11 @@ class Case:
     profile_error: float  # with the ring pins' shortfall: the offset every pin meets (docs/model.md §2.3)
     bore_error: float  # with the output pins' shortfall: each bore's radial clearance beyond nominal
     load: Load | None = None
+    places: tuple[tuple[str, float], ...] = ()  # (column, value) of the places given (PLACES)
+
+    def placement(self) -> Placement | None:
+        """The row's parts' places (:class:`~montecarlo.model.kinematics.Placement`)."""
+        return Placement.of(self.drive, 1, **{PLACES[column]: value for column, value in self.places})
 
 
 def _number(path: Path, line: int, column: str, text: str) -> float:
@@ -154,7 +169,21 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
             f"{path}:{line}: column {column}: {bore_error:g} mm of bore clearance is not small against the "
             f"eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)"
         )
-    return Case(line, dict(row), drive, profile_error, bore_error, read_load(_Row(path, line, given)))
+    places = []
+    for column, field in PLACES.items():
+        if column not in given:
+            continue
+        if field != "pin_radial" and field != "eccentricity" and output is None:
+            raise CaseError(f"{path}:{line}: column {column}: the row has no output mechanism ({', '.join(MECHANISM)})")
+        value = _number(path, line, column, given[column])
+        if abs(value) >= drive.eccentricity / 2:
+            raise CaseError(
+                f"{path}:{line}: column {column}: {value:g} mm is not small against the eccentricity "
+                f"{drive.eccentricity:g} mm (the model needs less than half of it)"
+            )
+        places.append((column, value))
+    load = read_load(_Row(path, line, given))
+    return Case(line, dict(row), drive, profile_error, bore_error, load, tuple(places))
 
 
 def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
@@ -203,7 +232,8 @@ def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | Non
     """
     groups: dict[Drive, list[int]] = {}
     for index, case in enumerate(cases):
-        groups.setdefault(case.drive, []).append(index)
+        if not case.places:
+            groups.setdefault(case.drive, []).append(index)
     results: list[dict[str, float]] = [{} for _ in cases]
     for drive, members in groups.items():
         solution = solve(
@@ -215,13 +245,23 @@ def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | Non
         for position, index in enumerate(members):
             results[index] = {name: float(getattr(solution, name)[position]) for name in RESULTS}
     for index, case in enumerate(cases):
-        if case.load is not None:  # the reference solver, one case at a time
-            errors = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
-            try:
-                figures = solve_loaded(case.drive, np.full((1, case.drive.z1), case.profile_error), errors, case.load)
-            except LoadError as error:
-                raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
-            results[index] |= {name: float(figures[name][0]) for name in LOADED}
+        bores = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
+        profile = np.full((1, case.drive.z1), case.profile_error)
+        try:
+            if case.places:  # one at a time: a refusal names its row
+                solution = solve(case.drive, profile, bores, placement=case.placement(),
+                                 angles_per_pitch=angles_per_pitch)  # fmt: skip
+                results[index] = {name: float(getattr(solution, name)[0]) for name in RESULTS}
+            if case.load is not None:  # the reference solver, one case at a time
+                figures = solve_loaded(case.drive, profile, bores, case.load, placement=case.placement())
+                results[index] |= {name: float(figures[name][0]) for name in LOADED}
+        except LoadError as error:
+            raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
+        except ValueError as error:  # the parts' places leave the disc or the flange no room
+            if not case.places:
+                raise
+            column = max(case.places, key=lambda place: abs(place[1]))[0]
+            raise CaseError(f"{path or 'cases'}:{case.line}: column {column}: {error}") from None
     return results
 
 

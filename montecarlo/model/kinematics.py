@@ -522,6 +522,18 @@ def bore_limits(
     return middle + side * half, a, pins
 
 
+def part_centres(drive: Drive, placement: Placement | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The bores' centres on the disc and the output pins' on the flange, complex ``(S, N_cs)``
+    [mm] (:class:`Placement`); None for both where every bore and pin is in place."""
+    if placement is None or not placement.bores_moved:
+        return None, None
+    radius = drive.output.bolt_circle_diameter / 2
+    turn = np.exp(1j * drive.output.bore_angles)
+    bores = (radius + placement.bore_radial + 1j * placement.bore_tangential) * turn
+    pins = (radius + placement.output_pin_radial + 1j * placement.output_pin_tangential) * turn
+    return bores, pins
+
+
 @dataclass(frozen=True)
 class _Mechanism:
     """Each case's output mechanism as built: the bores' whole radial clearance ``(S, N_cs)``
@@ -536,14 +548,7 @@ class _Mechanism:
 
     @classmethod
     def of(cls, drive: Drive, clearance: np.ndarray, delta: np.ndarray, placement: Placement | None) -> _Mechanism:
-        centre = centre_distance(drive, delta)
-        if placement is None or not placement.bores_moved:
-            return cls(clearance, centre)
-        radius = drive.output.bolt_circle_diameter / 2
-        turn = np.exp(1j * drive.output.bore_angles)
-        bores = (radius + placement.bore_radial + 1j * placement.bore_tangential) * turn
-        pins = (radius + placement.output_pin_radial + 1j * placement.output_pin_tangential) * turn
-        return cls(clearance, centre, bores, pins)
+        return cls(clearance, centre_distance(drive, delta), *part_centres(drive, placement))
 
     def __getitem__(self, index: object) -> _Mechanism:
         def take(values):

@@ -44,7 +44,7 @@ from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits, pair_errors
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, Placement, bore_limits, pair_errors, part_centres
 
 LAWS = ("hertz", "linear")
 _NEVER = 1e3  # [rad] the gap of a contact that cannot close
@@ -197,15 +197,18 @@ def overloaded(load: Load, w: np.ndarray, r1: np.ndarray, r2: np.ndarray) -> np.
 
 
 @njit(cache=True)
-def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, rotation, arm, radius):
+def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, radial, tangential, centre, rotation, arm, radius):
     """Every ring pin's first contact at every angle, ``(A, N)``: ``λ`` (``direction·∞``
     where it cannot touch), its lever arm about the disc centre [mm] and the profile's
-    signed radius of curvature there [mm]."""
+    signed radius of curvature there [mm]; each pin ``radial`` out and ``tangential`` on
+    from its place ``(N,)``, the disc's centre at ``centre`` from the input axis [mm]."""
     for a in range(angles.size):
         phi = angles[a]
         for k in range(int(n)):
             lobe = contact.lobe(z1, n, direction, phi, k)
-            lam, _, exists, theta, _ = contact.flank(z1, n, r, e, direction, phi, k, delta[k, lobe])
+            lam, _, exists, theta, _ = contact.flank_at(
+                z1, n, r, e, direction, phi, k, delta[k, lobe], radial[k], tangential[k], centre
+            )
             if not exists or not math.isfinite(lam):
                 rotation[a, k], arm[a, k], radius[a, k] = direction * np.inf, np.nan, np.nan
                 continue
@@ -235,7 +238,11 @@ class _Side:
 
 
 def ring_contacts(
-    drive: Drive, angles: np.ndarray, delta: np.ndarray, direction: int
+    drive: Drive,
+    angles: np.ndarray,
+    delta: np.ndarray,
+    direction: int,
+    place: tuple[np.ndarray, np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every ring pin's exact contact at every input angle, ``(A, N)`` each: its disc
     rotation ``λ`` (``direction·∞`` where it cannot touch), its lever arm about the disc
@@ -246,32 +253,40 @@ def ring_contacts(
     (:func:`montecarlo.model.kinematics.pair_errors`: a ring pin short of its radius
     touches as a nominal pin on a lobe offset that much more; its contact law takes the
     radii of that offset and the nominal pin, a few micrometres on millimetres of
-    curvature being a part in 10³ of a logarithm's argument)."""
-    shape = (angles.size, drive.ring_pins)
-    delta = np.broadcast_to(np.asarray(delta, dtype=float), (drive.ring_pins, drive.z1))
+    curvature being a part in 10³ of a logarithm's argument). ``place``: each pin's radial
+    and tangential displacement ``(N,)`` and the eccentricity's error [mm]
+    (:class:`montecarlo.model.kinematics.Placement`; None: as designed)."""
+    n = drive.ring_pins
+    shape = (angles.size, n)
+    delta = np.broadcast_to(np.asarray(delta, dtype=float), (n, drive.z1))
+    radial, tangential, shift = (np.zeros(n), np.zeros(n), 0.0) if place is None else place
     rotation, arm, radius = np.empty(shape), np.empty(shape), np.empty(shape)
     _ring_contacts(
-        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, drive.pin_radius,
+        float(drive.z1), float(n), drive.pin_circle_radius, drive.eccentricity, drive.pin_radius,
         int(direction), np.ascontiguousarray(angles, dtype=float), np.ascontiguousarray(delta, dtype=float),
-        rotation, arm, radius,
+        np.ascontiguousarray(radial, dtype=float), np.ascontiguousarray(tangential, dtype=float),
+        drive.eccentricity + float(shift), rotation, arm, radius,
     )  # fmt: skip
     r = drive.pin_circle_radius
     return rotation, np.nan_to_num(arm, nan=0.0), np.clip(np.nan_to_num(radius, nan=r), -r, r)
 
 
-def _ring_side(drive: Drive, angles: np.ndarray, delta: np.ndarray, direction: int) -> _Side:
-    rotation, arm, profile = ring_contacts(drive, angles, delta, direction)
+def _ring_side(drive: Drive, angles: np.ndarray, delta: np.ndarray, direction: int, place=None) -> _Side:
+    rotation, arm, profile = ring_contacts(drive, angles, delta, direction, place)
     first = rotation.min(axis=1) if direction > 0 else rotation.max(axis=1)
     gap = direction * (rotation - first[:, None])  # ≥ 0; ∞ where the pin cannot touch
     gap = np.where(np.isfinite(gap), gap, _NEVER)
     return _Side(first, gap, arm, np.full(rotation.shape, drive.pin_radius), profile)
 
 
-def _bore_side(drive: Drive, angles: np.ndarray, disc: np.ndarray, clearance: np.ndarray, direction: int) -> _Side:
+def _bore_side(
+    drive: Drive, angles: np.ndarray, disc: np.ndarray, clearance: np.ndarray, direction: int, places=(None,) * 3
+) -> _Side:
     """The bores with the disc at ``disc`` ``(A,)`` [rad]: each bore's own contact angle of
-    the flange (docs/model.md §5.2), its gap beyond the first, its lever arm."""
+    the flange (docs/model.md §5.2), its gap beyond the first, its lever arm; ``places``:
+    the as-built eccentricity and the bores' and pins' centres (:func:`bore_limits`)."""
     out = drive.output
-    own, a, bores = bore_limits(drive, angles, disc, clearance, direction)  # each bore's contact angle of the flange
+    own, a, bores = bore_limits(drive, angles, disc, clearance, direction, *places)  # each bore's contact angle
     first = own.min(axis=1) if direction > 0 else own.max(axis=1)
     pin = np.exp(1j * own) * bores  # pin centres there
     d = a - pin
@@ -318,22 +333,36 @@ def _balance(load: Load, side: _Side, torque_nmm: np.ndarray) -> tuple[np.ndarra
 
 
 def twist(
-    drive: Drive, load: Load, angles: np.ndarray, delta: np.ndarray, clearance: np.ndarray | None, torque_nm: float
+    drive: Drive,
+    load: Load,
+    angles: np.ndarray,
+    delta: np.ndarray,
+    clearance: np.ndarray | None,
+    torque_nm: float,
+    placement: Placement | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Output angle [rad] at each input angle with the input held and the output loaded by
     ``torque_nm`` (> 0 resists the input's positive motion, < 0 the other way; its sign
     picks the lag or the lead contacts), and the ring-pin forces ``(A, N)`` [N].
 
     ``clearance`` is each bore's whole radial clearance (designed plus error) [mm]; None
-    without an output mechanism (the twist is then the disc's)."""
+    without an output mechanism (the twist is then the disc's). ``placement``: one case's
+    parts off their places (:class:`montecarlo.model.kinematics.Placement`, None: as designed)."""
     direction = 1 if torque_nm > 0 else -1
     t = abs(torque_nm) * 1000.0  # N·mm
-    ring = _ring_side(drive, angles, delta, direction)
+    ring_place = None
+    if placement is not None and placement.ring_moved:
+        ring_place = (placement.pin_radial[0], placement.pin_tangential[0], placement.eccentricity[0])
+    ring = _ring_side(drive, angles, delta, direction, ring_place)
     psi, forces = _balance(load, ring, t)
     disc = -angles / drive.z1 + ring.first + direction * psi
     if drive.output is None or clearance is None:
         return disc, forces
-    bores = _bore_side(drive, angles, disc, clearance, direction)
+    places = (None,) * 3
+    if placement is not None:
+        centres = part_centres(drive, placement)
+        places = (drive.eccentricity + placement.eccentricity[0], *(None if c is None else c[0] for c in centres))
+    bores = _bore_side(drive, angles, disc, clearance, direction, places)
     turn, _ = _balance(load, bores, t)
     return bores.first + direction * turn, forces
 
@@ -363,12 +392,14 @@ def solve_loaded(
     load: Load,
     angles_per_pitch: int = 4,
     ring_error: np.ndarray | None = None,
+    placement: Placement | None = None,
 ) -> dict[str, np.ndarray]:
     """The loaded figures of each sample (:data:`FIGURES`), over one input turn.
 
     ``profile_error`` ``(S, z1)``, ``bore_error`` ``(S, N_cs)`` (beyond the designed
-    clearance) and ``ring_error`` ``(S, N)`` [mm], as :func:`montecarlo.model.kinematics.solve`
-    takes them. The turn is sampled at ``angles_per_pitch`` input angles per ring-pin pitch.
+    clearance), ``ring_error`` ``(S, N)`` [mm] and ``placement``, as
+    :func:`montecarlo.model.kinematics.solve` takes them. The turn is sampled at
+    ``angles_per_pitch`` input angles per ring-pin pitch.
     """
     lobes = np.atleast_2d(np.asarray(profile_error, dtype=float))
     s = lobes.shape[0]
@@ -382,10 +413,11 @@ def solve_loaded(
     rated, test = load.rated_torque_nm, load.test_torque
     for i in range(s):
         c = clearance[i] if bores else None
-        plus, _ = twist(drive, load, angles, delta[i], c, test)
-        minus, _ = twist(drive, load, angles, delta[i], c, -test)
-        half, _ = twist(drive, load, angles, delta[i], c, rated / 2)
-        full, forces = twist(drive, load, angles, delta[i], c, rated)
+        place = None if placement is None else placement[i : i + 1]
+        plus, _ = twist(drive, load, angles, delta[i], c, test, place)
+        minus, _ = twist(drive, load, angles, delta[i], c, -test, place)
+        half, _ = twist(drive, load, angles, delta[i], c, rated / 2, place)
+        full, forces = twist(drive, load, angles, delta[i], c, rated, place)
         out["loaded_lost_motion_arcmin"][i] = (plus - minus).max() * ARCMIN_PER_RAD
         out["torsional_stiffness_nm_per_arcmin"][i] = ((rated - rated / 2) / ((full - half) * ARCMIN_PER_RAD)).min()
         te = full + angles / drive.z1
@@ -403,6 +435,7 @@ def solve_loaded_or_nan(
     load: Load,
     angles_per_pitch: int = 4,
     ring_error: np.ndarray | None = None,
+    placement: Placement | None = None,
 ) -> dict[str, np.ndarray]:
     """:func:`solve_loaded` one sample at a time: a sample the reference refuses (a contact
     loaded past the line-contact formula) or cannot balance gets NaN figures, and the other
@@ -412,7 +445,8 @@ def solve_loaded_or_nan(
     for i in range(len(delta)):
         try:
             one = solve_loaded(drive, delta[i : i + 1], None if bore_error is None else bore_error[i : i + 1], load,
-                               angles_per_pitch, None if ring_error is None else ring_error[i : i + 1])  # fmt: skip
+                               angles_per_pitch, None if ring_error is None else ring_error[i : i + 1],
+                               None if placement is None else placement[i : i + 1])  # fmt: skip
         except (LoadError, RuntimeError):
             continue
         for name in FIGURES:
