@@ -474,7 +474,13 @@ def _allowable(args: argparse.Namespace) -> int:
     if args.for_yield and play and args.profile_grade is None:
         raise AnalysisError("--yield needs --profile-grade: the zone its per-tooth errors are drawn in")
     um = 1000.0
-    print(f"{study.name}: {study.title}")
+    titled = []
+
+    def title() -> None:  # once, before the first answer: a refusal prints only its own line
+        if not titled:
+            print(f"{study.name}: {study.title}")
+            titled.append(True)
+
     if play:
         if args.profile_grade is not None:
             g = args.profile_grade
@@ -484,6 +490,7 @@ def _allowable(args: argparse.Namespace) -> int:
             d = args.profile_error_mm
             named = f"{d * um:.4g} µm"
         answer = allowable_bore(drive, d, lost_motion_arcmin=args.lost_motion_arcmin, dphi_rad=args.dphi_rad)
+        title()
         fit = answer.details["fit"]
         figure = "lost motion" if answer.details["figure"] == "lost_motion_arcmin" else "Δφ"
         unit = "arcmin" if figure == "lost motion" else "rad"
@@ -508,6 +515,7 @@ def _allowable(args: argparse.Namespace) -> int:
             _print_yield(result)
     if args.fluctuation_percent is not None:
         answer = allowable_profile(drive, args.fluctuation_percent)
+        title()
         print(f"allowable profile error for fluctuation ≤ {args.fluctuation_percent:g} %")
         print(f"  exact solver, the same error on every tooth: {answer.allowable_mm * um:.4g} µm")
         _print_grade(answer, "%")

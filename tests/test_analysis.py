@@ -280,8 +280,9 @@ def test_allowable_command_bad_input_is_one_line_and_exit_2(tmp_path, capsys, ar
     except SystemExit as exit:  # argparse's own refusals
         code = exit.code
     assert code == 2
-    err = capsys.readouterr().err
-    assert message in err and len(err.strip().splitlines()) == 1
+    captured = capsys.readouterr()
+    assert message in captured.err and len(captured.err.strip().splitlines()) == 1
+    assert captured.out == ""  # not the study's title either: only the refusal
 
 
 def test_worst_case_search_beats_the_uniform_case_and_its_start(small):
