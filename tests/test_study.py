@@ -53,7 +53,7 @@ BAD = [
     # ISO 286 classes of the bores and the pins (docs/model.md §2.3).
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "h{grade}"', "bore_fit: 'h{grade}' is a shaft"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "H6"', "fixes the bores at IT6"),
-    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "X{grade}"', "tolerances.bore_fit"),
+    ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "X{grade}"', "bore_fit: 'X{grade}' is not"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\nbore_fit = "K{grade}"', "tighter than d_cs + 2e"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "G6"', "tolerances.output_pin_fit"),
     ("tooth_to_tooth = 0.3", 'tooth_to_tooth = 0.3\noutput_pin_fit = "m6"', "tighter than d_cs + 2e"),

@@ -355,8 +355,9 @@ def _bore_fit(reader: _Reader, table: dict) -> tuple[str, int | None]:
         letter = letter[: -len("{grade}")]
     try:
         tc = parse_class(letter + ("7" if swept else ""))
-    except ToleranceError as error:
-        raise reader.fail("tolerances.bore_fit", str(error)) from None
+    except ToleranceError as error:  # quoting what the file says, not the class tried for it
+        message = str(error).replace(repr(letter + "7"), repr(text)) if swept else str(error)
+        raise reader.fail("tolerances.bore_fit", message) from None
     if tc.kind != "hole":
         raise reader.fail("tolerances.bore_fit", f"{text!r} is a shaft's class: a bore is a hole (upper case, 'H7')")
     if swept:
