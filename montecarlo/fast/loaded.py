@@ -14,8 +14,10 @@ every input angle of a sample; here they come from tables built once per drive a
 * **Pruning.** A pin can carry only if its gap is below the turn at which any one contact
   alone would carry the largest torque of the direction. With the levels either side of
   each lobe's error bounding ``μ`` from below and above, and that single-contact turn
-  tabulated per level, the pins that cannot carry are dropped by two table reads each;
-  some three to fifteen of the forty-four of the Table 1 drive are interpolated.
+  tabulated per level (one record of four numbers per contact and level, read at once), the
+  pins that cannot carry are dropped by one read each, in the order of their ``μ`` at no error
+  (the screen stops at the first above the bound so far); some three to fifteen of the
+  forty-four of the Table 1 drive are interpolated.
 * **Balances.** The disc's turn is one Newton iteration on the whole system (the turn and
   every contact's force together: each step moves each force by one Newton step of its
   own law and the turn by the torque's residual), from the piecewise-linear solution with
@@ -136,13 +138,26 @@ class LoadedSolver:
             bore_coefficient, radius = float(bore_a[0]), out.bolt_circle_diameter / 2
         else:
             phases, bore_coefficient, radius = np.zeros((1, 1, 6)), 0.0, 1.0
+        # One record per contact and level, (μ, arm, coefficient, the single-contact bound's
+        # turn beyond the level: μ at the next level plus the spread), read together.
         flat = (-1, LEVELS + 1)
-        self.tables = (
-            np.ascontiguousarray(mu.reshape(flat)), np.ascontiguousarray(arm.reshape(flat)),
-            np.ascontiguousarray(coefficient.reshape(flat)),
-            np.ascontiguousarray(np.nan_to_num(spread, nan=np.inf).reshape(-1, LEVELS)), ids, count.astype(np.int64),
-            lobes, pins, phases,
-        )  # fmt: skip
+        mu, arm, coefficient = mu.reshape(flat), arm.reshape(flat), coefficient.reshape(flat)
+        records = np.empty((mu.shape[0], LEVELS + 1, 4))
+        records[..., 0], records[..., 1], records[..., 2] = mu, arm, coefficient
+        records[:, :-1, 3] = mu[:, 1:] + np.nan_to_num(spread, nan=np.inf).reshape(-1, LEVELS)
+        records[:, -1, 3] = np.inf
+        # Each (direction, grid angle)'s candidates in the order of their μ at no error, below
+        # which no error takes them: the screen stops at the first above the bound so far.
+        nominal = np.full((2, rows, width), np.inf)
+        pair = np.zeros((2, rows, width), np.int64)  # the (pin, lobe) pair: pin·z1 + lobe
+        for d in range(2):
+            for row in range(rows):
+                c = count[d, row % per_pitch]
+                order = np.argsort(records[ids[d, row, :c], 0, 0], kind="stable")
+                ids[d, row, :c] = ids[d, row, :c][order]
+                nominal[d, row, :c] = records[ids[d, row, :c], 0, 0]
+                pair[d, row, :c] = (pins[d, row, :c] * drive.z1 + lobes[d, row, :c])[order]
+        self.tables = (np.ascontiguousarray(records), ids, count.astype(np.int64), pair, nominal, phases)
         rated = load.rated_torque_nm * 1000.0
         self.parameters = np.array([
             self.spacing, per_pitch, n, drive.z1, self.profile_limit / LEVELS, LEVELS, b_law, bore_coefficient,
@@ -405,8 +420,8 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
 
 
 @njit(cache=True, nogil=True, error_model="numpy")  # a 0/0 is a NaN, flagged, never an exception
-def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, parameters, delta, ring, clearance,
-                 with_bores, out, first, last):  # fmt: skip
+def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, ring, clearance, with_bores, out,
+                 first, last):  # fmt: skip
     """Loaded figures of samples ``first .. last − 1`` into ``out`` (see ``_COLUMNS``)."""
     per_pitch, n = int(parameters[1]), int(parameters[2])
     step, levels, b_law, bore_coefficient = parameters[4], int(parameters[5]), parameters[6], parameters[7]
@@ -415,8 +430,8 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
     rows = n * per_pitch
     n_bores = clearance.shape[1]
     z = delta.shape[1]
-    level = np.empty((n, z), np.int64)  # of the offset each pin meets on each lobe
-    share = np.empty((n, z))
+    level = np.empty(n * z, np.int64)  # of the offset each pin meets on each lobe, by pair
+    share = np.empty(n * z)
     cand_mu, cand_arm, cand_law, cand_gap, below = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     force, logs = np.empty(n), np.empty(n)
     angle = np.empty(4)  # output at +T_test, −T_test, T_r / 2, T_r
@@ -428,8 +443,8 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
             for j in range(z):
                 x = (delta[s, j] + ring[s, k]) / step
                 lv = min(int(x), levels - 1)
-                level[k, j] = lv
-                share[k, j] = x - lv
+                level[k * z + j] = lv
+                share[k * z + j] = x - lv
         for j in range(n_bores):
             reach[j] = e + clearance[s, j]
         play, stiffness, te_max, te_min, force_max = -np.inf, np.inf, -np.inf, np.inf, 0.0
@@ -437,28 +452,33 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
         status = OK
         for row in range(rows):
             for d in range(2):
-                # Pins that can carry: below the turn at which one contact alone would.
+                # Pins that can carry: below the turn at which one contact alone would; in
+                # the order of their μ at no error, which no error lowers.
                 threshold = np.inf
                 alive = count[d, row % per_pitch]
+                read = 0
                 for i in range(alive):
-                    c = ids[d, row, i]
-                    lv = level[pins[d, row, i], lobes[d, row, i]]
-                    below[i] = mu[c, lv]
-                    threshold = min(threshold, mu[c, lv + 1] + spread[c, lv])
+                    if nominal[d, row, i] > threshold + 1e-12:
+                        break
+                    r = records[ids[d, row, i], level[pair[d, row, i]]]
+                    below[i] = r[0]
+                    threshold = min(threshold, r[3])
+                    read += 1
                 m_count = 0
                 lowest = np.inf
-                for i in range(alive):
+                for i in range(read):
                     y0 = below[i]
                     if not y0 <= threshold + 1e-12:
                         continue
                     c = ids[d, row, i]
-                    pin, lobe = pins[d, row, i], lobes[d, row, i]
-                    lv = level[pin, lobe]
-                    y1 = mu[c, lv + 1]
+                    p = pair[d, row, i]
+                    lv = level[p]
+                    r0, r1 = records[c, lv], records[c, lv + 1]
+                    y1 = r1[0]
                     if not math.isfinite(y1):
                         continue  # ends at a lobe tip inside this level: its arm is nil there
-                    a0, a1 = arm[c, lv], arm[c, lv + 1]
-                    t = share[pin, lobe]
+                    a0, a1 = r0[1], r1[1]
+                    t = share[p]
                     if a0 > 0.0 and a1 > 0.0 and step / a0 < 4.0 * (y1 - y0) and step / a1 < 4.0 * (y1 - y0):
                         t2 = t * t
                         t3 = t2 * t
@@ -468,7 +488,7 @@ def _solve_range(mu, arm, coefficient, spread, ids, count, lobes, pins, phases, 
                         value = y0 + t * (y1 - y0)
                     cand_mu[m_count] = value
                     cand_arm[m_count] = a0 + t * (a1 - a0)
-                    cand_law[m_count] = coefficient[c, lv] + t * (coefficient[c, lv + 1] - coefficient[c, lv])
+                    cand_law[m_count] = r0[2] + t * (r1[2] - r0[2])
                     lowest = min(lowest, value)
                     m_count += 1
                 if m_count == 0:
