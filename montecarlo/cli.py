@@ -73,12 +73,15 @@ input columns (one row per drive; units in the names):
   bore_error_mm              radial clearance of every bore beyond nominal [mm], default 0
   output_pin_error_mm        how much every output pin's radius falls short [mm], default 0;
                              with bore_error_mm not negative
-  pin_circle_error_mm        the ring pins' circle's radius beyond nominal [mm], default 0
+  pin_circle_error_mm        how much larger the ring pins' circle's radius is [mm], default 0
   eccentricity_error_mm      the as-built eccentricity less the designed one [mm], default 0
-  bore_circle_error_mm, bolt_circle_error_mm
-                             the radius of the bores' circle on the disc and of the output
-                             pins' on the flange beyond the bolt circle's [mm], default 0
-                             (docs/model.md §2.4: the profile stays the designed one)
+  bore_circle_error_mm       how much larger the radius of the bores' circle on the disc is
+  bolt_circle_error_mm       and of the output pins' circle on the flange [mm], default 0
+                             (docs/model.md §2.4: the disc's profile stays the designed one;
+                             a pin circle smaller, or an eccentric longer, needs profile
+                             modification, bores and pins apart need bore clearance; rows
+                             with these columns are solved one at a time, about 0.5 s a row;
+                             phi0_rad and dphi_rad are empty on them)
   rated_torque_nm, face_width_mm
                              the load [N·m, mm] (docs/model.md §8); with them, optionally
   test_torque_nm             [N·m], default 3 % of rated
@@ -276,7 +279,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from .io.cases import evaluate_file
 
     count = evaluate_file(args.cases, args.output, args.angles_per_pitch)
-    print(f"{count} cases solved -> {args.output}", file=sys.stderr)
+    print(f"{count} case{'s' if count != 1 else ''} solved -> {args.output}", file=sys.stderr)
     return EXIT_OK
 
 

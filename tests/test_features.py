@@ -8,7 +8,7 @@ from scipy.optimize import minimize_scalar
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import Placement, actual_curve, case_errors, solve, tooth_envelope
+from montecarlo.model.kinematics import AssemblyError, Placement, actual_curve, case_errors, solve, tooth_envelope
 from montecarlo.model.loaded import Load, solve_loaded
 from montecarlo.paper.reproduce import table1_drive
 
@@ -214,22 +214,32 @@ def test_pins_in_place_and_the_designed_eccentricity_change_nothing():
         np.testing.assert_array_equal(a.rate, b.rate)
 
 
-def test_a_ring_turned_about_its_axis_turns_the_disc_with_it():
+@pytest.mark.parametrize("a", [2e-4, -2e-4])
+@pytest.mark.parametrize("offset", [0.0, 0.003])
+def test_a_ring_turned_about_its_axis_turns_the_disc_with_it(a, offset):
     # Every pin moved on by the angle a (radial R(cos a − 1), tangential R sin a) is the
     # drive turned by a: λ(φ1) = λ₀(φ1 − a) + a(1 + 1/z1), the figures over a turn unchanged.
+    # Without a profile offset too, where a pin grazing a lobe tip meets the flank on the
+    # side of the tip the turned disc puts it (before: λ a whole lobe off, the drive refused).
     drive = table1_drive(43)
     profile, bore, _ = _errors(drive, 2, seed=3)
-    a, r = 2e-4, drive.pin_circle_radius
-    turned = {"pin_radial": r * (np.cos(a) - 1.0), "pin_tangential": r * np.sin(a)}
-    angles = np.random.default_rng(3).uniform(0, 2 * np.pi, 6)
-    rows = case_errors(drive, profile, None, Placement.of(drive, 2, **turned))
+    profile = profile * (offset > 0) + offset
+    r = drive.pin_circle_radius
+    turned = Placement.of(drive, 2, pin_radial=r * (np.cos(a) - 1.0), pin_tangential=r * np.sin(a))
+    angles = np.concatenate([np.linspace(-0.01, 0.01, 801), np.random.default_rng(3).uniform(0, 2 * np.pi, 200)])
+    rows = case_errors(drive, profile, None, turned)
+    # Without an offset a pin passing a lobe tip grazes it: there λ goes like the square root
+    # of the pin's distance from the tip, and its round-off (1e-16 mm) reads some 4e-9 rad.
+    tolerance = 1e-10 if offset > 0 else 1e-8
     for direction in (+1, -1):
         moved = tooth_envelope(drive, angles, rows, direction).rotation
         nominal = tooth_envelope(drive, angles - a, profile, direction).rotation
-        np.testing.assert_allclose(moved, nominal + a * (1 + 1 / drive.z1), rtol=0, atol=1e-13)
-    plain, moved = solve(drive, profile, bore), solve(drive, profile, bore, placement=Placement.of(drive, 2, **turned))
-    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin"):
-        np.testing.assert_allclose(getattr(moved, name), getattr(plain, name), rtol=1e-9, err_msg=name)
+        np.testing.assert_allclose(moved, nominal + a * (1 + 1 / drive.z1), rtol=0, atol=tolerance)
+    plain, moved = solve(drive, profile, bore), solve(drive, profile, bore, placement=turned)
+    np.testing.assert_allclose(moved.lost_motion_arcmin, plain.lost_motion_arcmin, rtol=1e-8)
+    if offset > 0:  # (without an offset both are round-off, some 1e-11)
+        for name in ("fluctuation_percent", "te_pp_arcsec"):
+            np.testing.assert_allclose(getattr(moved, name), getattr(plain, name), rtol=1e-9, err_msg=name)
 
 
 def test_displaced_pins_and_eccentric_touch_the_disc_where_the_solver_says():
@@ -313,9 +323,26 @@ def test_a_short_eccentric_gives_its_first_order_lost_motion():
     assert short == pytest.approx(_first_order_play(drive, 0.003, shift=-0.001), rel=1e-3)
 
 
+def test_parts_that_stand_into_each_other_are_refused_and_parts_that_fit_are_not():
+    drive = table1_drive(43)
+    profile, bores = np.full((1, drive.z1), 0.003), np.zeros((1, 8))
+    # An eccentric longer than the modification: the pin it points at sits below the root.
+    with pytest.raises(AssemblyError, match="roots") as refused:
+        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity=0.004))
+    assert refused.value.parts == "ring"
+    # Bores without clearance and an eccentric 10 nm long: no flange angle holds every pin.
+    with pytest.raises(AssemblyError, match="output pins no room") as refused:
+        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity=1e-5))
+    assert refused.value.parts == "bores"
+    # Bores and pins 1 µm and 50 µm out alike fit, without an offset and without clearance.
+    for rho in (0.001, 0.05):
+        placement = Placement.of(drive, 1, bore_radial=rho, output_pin_radial=rho)
+        assert solve(drive, np.zeros((1, drive.z1)), bores, placement=placement).lost_motion_arcmin[0] < 1e-6
+
+
 def test_a_pin_standing_into_the_disc_is_refused():
     drive = table1_drive(43)
-    with pytest.raises(ValueError, match="no room"):
+    with pytest.raises(AssemblyError, match="stands into the disc"):
         solve(drive, np.zeros((1, drive.z1)), np.zeros((1, 8)), placement=Placement.of(drive, 1, pin_radial=-0.002))
 
 
@@ -330,7 +357,7 @@ def test_a_bolt_circle_larger_on_disc_and_flange_alike_is_that_drive():
     bolt = drive.output.bolt_circle_diameter + 2 * rho
     wider = dataclasses.replace(drive, output=dataclasses.replace(drive.output, bolt_circle_diameter=bolt))
     moved, other = solve(drive, profile, bore, placement=out), solve(wider, profile, bore)
-    for name in RIGID:
+    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin"):
         np.testing.assert_allclose(getattr(moved, name), getattr(other, name), rtol=1e-9, atol=1e-13, err_msg=name)
 
 
@@ -345,7 +372,8 @@ def test_output_pins_turned_on_the_flange_turn_the_output_and_keep_the_lost_moti
     plain = solve(drive, profile, bore)
     moved = solve(drive, profile, bore, placement=placement)
     np.testing.assert_allclose(moved.lost_motion_arcmin, plain.lost_motion_arcmin, rtol=1e-9)
-    assert not np.allclose(moved.dphi_rad, plain.dphi_rad)  # held at ψ = 0, the flange is not where it was
+    # Table 13's Δφ starts from the designed zero, which parts off their places do not have.
+    assert np.isnan(moved.dphi_rad).all() and np.isfinite(plain.dphi_rad).all()
 
 
 def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bore_allows():
@@ -415,7 +443,11 @@ def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_
     placement = Placement.of(drive, 1, pin_radial=0.001, eccentricity=-0.0005, bore_radial=0.0002)
     loaded = solve_loaded(drive, np.full((1, 43), 0.003), np.zeros((1, 8)), Load(300.0, 10.0), placement=placement)
     assert out[3]["loaded_lost_motion_arcmin"] == pytest.approx(loaded["loaded_lost_motion_arcmin"][0], rel=1e-9)
-    for bad, column in (("0,-0.001,,,,,", "pin_circle_error_mm"), ("0,,0.001,,,,", "eccentricity_error_mm")):
+    for bad, column in (("0,-0.001,,,,,", "pin_circle_error_mm"), ("0,,0.001,,,,", "eccentricity_error_mm"),
+                        ("0.003,0.002,0.0005,,,,", "eccentricity_error_mm"),  # the bores' room, not the pin circle
+                        ("0.003,-0.004,,0.01,0.01,,", "pin_circle_error_mm"),  # the disc's room, not the bores
+                        ("0.1,-0.1,,,,,", "pin_circle_error_mm"),  # pins touching the whole valley
+                        ("0.5,,,,0.1,,", "profile_error_mm")):  # fmt: skip
         source.write_text(head + cells + bad + "\n", encoding="utf-8")
         command = [sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(tmp_path / "x.csv")]
         done = subprocess.run(command, capture_output=True, text=True)

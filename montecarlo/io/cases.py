@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import Drive
-from ..model.kinematics import Placement, max_profile_error, solve
+from ..model.kinematics import AssemblyError, Placement, SolverError, max_profile_error, solve
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import Load, LoadError, solve_loaded
 from .drive_keys import DRIVE_KEYS, LOAD_KEYS, MECHANISM, read_drive, read_load
@@ -49,6 +49,10 @@ PLACES = {  # column: Placement field
     "pin_circle_error_mm": "pin_radial", "eccentricity_error_mm": "eccentricity",
     "bore_circle_error_mm": "bore_radial", "bolt_circle_error_mm": "output_pin_radial",
 }  # fmt: skip
+PARTS = {  # the columns that can leave each side no room (kinematics.AssemblyError.parts)
+    "ring": ("pin_circle_error_mm", "eccentricity_error_mm"),
+    "bores": ("eccentricity_error_mm", "bore_circle_error_mm", "bolt_circle_error_mm"),
+}
 KNOWN = (*DRIVE_KEYS, "profile_error_mm", "bore_error_mm", "ring_pin_error_mm", "output_pin_error_mm", *PLACES,
          *LOAD_KEYS)  # fmt: skip
 RESULTS = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")
@@ -182,6 +186,15 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
                 f"{drive.eccentricity:g} mm (the model needs less than half of it)"
             )
         places.append((column, value))
+    if places:  # every displacement counts against the small-error model, with the profile's
+        column, value = max(places, key=lambda place: abs(place[1]))
+        if profile_error + abs(value) >= max_profile_error(drive):
+            named = "profile_error_mm" if profile_error >= abs(value) else column
+            raise CaseError(
+                f"{path}:{line}: column {named}: the profile error {profile_error:g} mm with {column} {value:g} mm "
+                f"is not small against the eccentricity {drive.eccentricity:g} mm (the model needs their sum below "
+                "half of it)"
+            )
     load = read_load(_Row(path, line, given))
     return Case(line, dict(row), drive, profile_error, bore_error, load, tuple(places))
 
@@ -247,21 +260,29 @@ def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | Non
     for index, case in enumerate(cases):
         bores = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
         profile = np.full((1, case.drive.z1), case.profile_error)
+        placement = case.placement()
+        where = f"{path or 'cases'}:{case.line}"
         try:
             if case.places:  # one at a time: a refusal names its row
-                solution = solve(case.drive, profile, bores, placement=case.placement(),
-                                 angles_per_pitch=angles_per_pitch)  # fmt: skip
+                solution = solve(case.drive, profile, bores, placement=placement, angles_per_pitch=angles_per_pitch)
                 results[index] = {name: float(getattr(solution, name)[0]) for name in RESULTS}
             if case.load is not None:  # the reference solver, one case at a time
-                figures = solve_loaded(case.drive, profile, bores, case.load, placement=case.placement())
+                figures = solve_loaded(case.drive, profile, bores, case.load, placement=placement)
                 results[index] |= {name: float(figures[name][0]) for name in LOADED}
         except LoadError as error:
-            raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
-        except ValueError as error:  # the parts' places leave the disc or the flange no room
+            raise CaseError(f"{where}: column {error.field}: {error.message}") from None
+        except AssemblyError as error:  # named by the largest of the places that can cause it
+            given = [place for place in case.places if place[0] in PARTS[error.parts]] or list(case.places)
+            column = max(given, key=lambda place: abs(place[1]))[0]
+            raise CaseError(f"{where}: column {column}: {error}") from None
+        except SolverError as error:
             if not case.places:
                 raise
             column = max(case.places, key=lambda place: abs(place[1]))[0]
-            raise CaseError(f"{path or 'cases'}:{case.line}: column {column}: {error}") from None
+            raise CaseError(
+                f"{where}: column {column}: the exact solver could not solve this row ({error}); parts that touch "
+                "along a whole valley (a displacement equal to the profile modification) do that: change it a little"
+            ) from None
     return results
 
 

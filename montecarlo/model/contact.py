@@ -82,7 +82,7 @@ def flank(z1, n, r, e, direction, phi, pin, delta, start=np.nan):
     pin_angle = 2.0 * math.pi * pin / n
     px, py = r * math.cos(pin_angle), r * math.sin(pin_angle)
     return solve(z1, n, r, e, direction, phi, pin, delta, start, math.cos(phi), math.sin(phi), px, py,
-                 math.cos(phi / z1), math.sin(phi / z1), e, True)  # fmt: skip
+                 math.cos(phi / z1), math.sin(phi / z1), e, True, pin_angle + phi / z1)  # fmt: skip
 
 
 @njit(cache=True)
@@ -95,24 +95,69 @@ def placed(r, n, pin, radial, tangential):
 
 
 @njit(cache=True)
-def flank_at(z1, n, r, e, direction, phi, pin, delta, radial, tangential, centre):
+def flank_at(z1, n, r, e, direction, phi, pin, lobes, shortfall, radial, tangential, centre, turn=0.0, start=np.nan):
     """:func:`flank` of a pin off its place (:func:`placed`) with the disc's centre at
-    ``centre`` from the input axis (the as-built eccentricity) [mm]; the disc's profile
-    is the designed one, of ``r`` and ``e``."""
+    ``centre`` from the input axis (the as-built eccentricity) [mm]; the disc's profile is
+    the designed one, of ``r`` and ``e``. ``lobes``: every lobe's profile error ``(z1,)``,
+    ``shortfall`` the pin's radius shortfall [mm]: the valley the pin sits in, with the disc
+    turned by ``turn`` (:func:`ring_turn`), decides the lobe it meets (:func:`placed_valley`).
+    Also returns that lobe."""
     px, py = placed(r, n, pin, radial, tangential)
     designed = radial == 0.0 and tangential == 0.0 and centre == e
-    return solve(z1, n, r, e, direction, phi, pin, delta, np.nan, math.cos(phi), math.sin(phi), px, py,
-                 math.cos(phi / z1), math.sin(phi / z1), centre, designed)  # fmt: skip
+    c, s = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(phi / z1), math.sin(phi / z1)
+    if designed:
+        nominal = 2.0 * math.pi * pin / n + phi / z1
+        lobe = lobe_in(z1, direction, round(nominal * z1 / (2.0 * math.pi)))
+        result = solve(z1, n, r, e, direction, phi, pin, lobes[lobe] + shortfall, start, c, s, px, py, ct, st,
+                       centre, True, nominal)  # fmt: skip
+        return result, lobe
+    return placed_valley(z1, n, r, e, direction, phi, pin, lobes, shortfall, px, py, centre, start, c, s, ct, st, turn)
+
+
+@njit(cache=True)
+def lobe_in(z1, direction, valley):
+    """The lobe whose flank a pin in ``valley`` touches (:func:`lobe`)."""
+    z = int(z1)
+    return int((valley - 1) % z) if direction > 0 else int(valley % z)
+
+
+@njit(cache=True)
+def placed_valley(z1, n, r, e, direction, phi, pin, lobes, shortfall, px, py, centre, start, c, s, ct, st, turn):
+    """The contact of a pin off its place in the valley it sits in: the valley whose lobe
+    tips either side bound the pin's polar angle in the disc's frame (at a tip the curve's
+    parameter is its polar angle), with the disc turned by ``turn`` from its nominal angle,
+    the ring's own turn (:func:`ring_turn`). Near a lobe tip a pin's side of the tip, and so
+    the flank it meets, is decided by where the disc is; a ring turned as a whole turns the
+    disc with it. Returns :func:`solve`'s result and the lobe met."""
+    step = 2.0 * math.pi / z1
+    chi = math.atan2(py - centre * s, px - centre * c) + phi / z1 - turn
+    designed_angle = 2.0 * math.pi * pin / n + phi / z1
+    chi += 2.0 * math.pi * round((designed_angle - chi) / (2.0 * math.pi))  # the same turn as the designed pin
+    valley = round(chi / step)
+    nominal = designed_angle + (valley - round(designed_angle / step)) * step
+    lobe = lobe_in(z1, direction, valley)
+    result = solve(z1, n, r, e, direction, phi, pin, lobes[lobe] + shortfall, start, c, s, px, py, ct, st, centre,
+                   False, nominal)  # fmt: skip
+    return result, lobe
+
+
+@njit(cache=True)
+def ring_turn(z1, r, tangential):
+    """The disc's turn from its nominal angle that the ring pins' mean tangential place
+    makes (the ring turned as a whole by ``mean/R``: ``λ = (mean/R)·(1 + 1/z1)``) [rad]."""
+    return np.mean(tangential) / r * (1.0 + 1.0 / z1) if tangential.size else 0.0
 
 
 @njit(cache=True)
 def solve(z1, n, r, e, direction, phi, pin, delta, start, cos_phi, sin_phi, px, py, cos_turn, sin_turn, centre,
-          designed):  # fmt: skip
+          designed, nominal):  # fmt: skip
     """:func:`flank` with the cosines and sines of ``φ1`` and ``φ1/z1`` given (shared by
     every pin at one angle, or every angle of one pin), the pin's centre ``(px, py)`` and
     the disc centre's distance from the input axis ``centre`` [mm] (``r`` and ``e`` are the
-    profile's); ``designed``: both where the drive's geometry puts them."""
-    nominal = 2.0 * math.pi * pin / n + phi / z1
+    profile's); ``designed``: both where the drive's geometry puts them. ``nominal``: the
+    curve parameter the pin sits at with the disc at its nominal angle (``2πk/N + φ1/z1``
+    for a designed pin), whose nearest root is its valley."""
     valley = round(nominal * z1 / (2.0 * math.pi))
     offset = nominal - 2.0 * math.pi * valley / z1
     root = 2.0 * math.pi * valley / z1
@@ -192,13 +237,24 @@ def lobe(z1, n, direction, phi, pin):
 
 
 @njit(cache=True)
-def flanks(z1, n, r, e, direction, phi, pin, delta, radial, tangential, centre, rotation, rate):
-    """:func:`flank_at` over flat arrays ``phi``, ``pin``, ``delta``, ``radial``,
-    ``tangential``, ``centre`` into ``rotation``, ``rate``."""
+def flanks(z1, n, r, e, direction, phi, pin, delta, rotation, rate):
+    """:func:`flank` over flat arrays ``phi``, ``pin``, ``delta`` into ``rotation``, ``rate``."""
     for i in range(phi.size):
-        rotation[i], rate[i], _, _, _ = flank_at(
-            z1, n, r, e, direction, phi[i], pin[i], delta[i], radial[i], tangential[i], centre[i]
-        )
+        rotation[i], rate[i], _, _, _ = flank(z1, n, r, e, direction, phi[i], pin[i], delta[i])
+
+
+@njit(cache=True)
+def placed_flanks(z1, n, r, e, direction, phi, pin, case, rows, rotation, rate):
+    """:func:`flank_at` over flat arrays ``phi``, ``pin`` and ``case`` (a row of ``rows``,
+    :func:`envelope`'s wide layout) into ``rotation``, ``rate``."""
+    lobes, pins = int(z1), int(n)
+    for i in range(phi.size):
+        row = rows[case[i]]
+        k = pin[i]
+        turn = ring_turn(z1, r, row[lobes + 2 * pins : lobes + 3 * pins])
+        result, _ = flank_at(z1, n, r, e, direction, phi[i], k, row[:lobes], row[lobes + k], row[lobes + pins + k],
+                             row[lobes + 2 * pins + k], e + row[lobes + 3 * pins], turn)  # fmt: skip
+        rotation[i], rate[i] = result[0], result[1]
 
 
 @njit(cache=True, nogil=True)
@@ -223,6 +279,7 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
     trig = np.empty((count, 4))
     for s in range(first, last):
         centre = e + profile_error[s, lobes + 3 * pins] if placing else e
+        turn = ring_turn(z1, r, profile_error[s, lobes + 2 * pins : lobes + 3 * pins]) if placing else 0.0
         for a in range(count):
             rotation[s, a], rate[s, a], carrier[s, a] = direction * np.inf, 0.0, 0
             phi = angles[s, a]
@@ -239,11 +296,17 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
                 phi = angles[s, a]
                 if phi != previous:  # a repeated angle (a grid padded to one length) is solved once
                     start = theta + slope * (phi - previous)
-                    delta = profile_error[s, lobe(z1, n, direction, phi, k)] + profile_error[s, lobes + k]
-                    value, value_rate, exists, theta, slope = solve(
-                        z1, n, r, e, direction, phi, k, delta, start, trig[a, 0], trig[a, 1], px, py,
-                        trig[a, 2], trig[a, 3], centre, designed,
-                    )  # fmt: skip
+                    if designed:
+                        delta = profile_error[s, lobe(z1, n, direction, phi, k)] + profile_error[s, lobes + k]
+                        value, value_rate, exists, theta, slope = solve(
+                            z1, n, r, e, direction, phi, k, delta, start, trig[a, 0], trig[a, 1], px, py,
+                            trig[a, 2], trig[a, 3], centre, True, 2.0 * math.pi * k / n + phi / z1,
+                        )  # fmt: skip
+                    else:
+                        (value, value_rate, exists, theta, slope), _ = placed_valley(
+                            z1, n, r, e, direction, phi, k, profile_error[s, :lobes], profile_error[s, lobes + k],
+                            px, py, centre, start, trig[a, 0], trig[a, 1], trig[a, 2], trig[a, 3], turn,
+                        )  # fmt: skip
                     previous = phi
                     if not exists:
                         theta = np.nan

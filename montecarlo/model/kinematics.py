@@ -41,6 +41,19 @@ class SolverError(RuntimeError):
     """A contact, switch or backlash solve that did not converge."""
 
 
+class AssemblyError(ValueError):
+    """Parts off their places (:class:`Placement`) that stand into each other: a ring pin
+    into the disc (``parts`` "ring") or an output pin into its bore's wall at every output
+    angle (``parts`` "bores"). The drive cannot be assembled or turned."""
+
+    def __init__(self, parts: str, message: str):
+        super().__init__(message)
+        self.parts = parts
+
+
+ROOM = 1e-9  # [rad] a disc's or a flange's range may close by this much (round-off of contacts near a root)
+
+
 # --------------------------------------------------------------------------- curves
 
 
@@ -174,8 +187,17 @@ class Placement:
             return None
         return cls(**arrays)
 
+    def __post_init__(self) -> None:
+        cases = self.eccentricity.shape[0]
+        if self.eccentricity.ndim != 1 or any(getattr(self, name).shape[0] != cases for name in PLACES):
+            raise ValueError(f"every place needs one row per case ({cases})")
+
     def __getitem__(self, index: object) -> Placement:
         return Placement(**{name: getattr(self, name)[index] for name in PLACES})
+
+    @property
+    def cases(self) -> int:
+        return self.eccentricity.shape[0]
 
     @property
     def ring_moved(self) -> bool:
@@ -205,6 +227,8 @@ def case_errors(
     profile_error = np.asarray(profile_error, dtype=float)
     z1, n = drive.z1, drive.ring_pins
     if profile_error.shape[-1] in (z1 + n, z1 + 3 * n + 1):
+        if placement is not None or ring_error is not None:
+            raise ValueError("case rows already carry the ring pins' errors and places")
         return profile_error
     s = profile_error.shape[0]
     ring = np.zeros((s, n)) if ring_error is None else ring_error
@@ -276,45 +300,37 @@ def pin_contact(
         If a contact that exists does not converge.
     """
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
+    if placed(drive, profile_error):  # the lobe met follows the pin's own valley
+        shape = input_angle.shape
+        rotation, rate = np.empty(input_angle.size), np.empty(input_angle.size)
+        contact.placed_flanks(
+            float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
+            np.array(input_angle, dtype=float).ravel(), np.array(pin, dtype=np.int64).ravel(),
+            np.array(case, dtype=np.int64).ravel(), np.require(profile_error, float, ["C"]), rotation, rate,
+        )  # fmt: skip
+        return _Contact(rotation.reshape(shape), rate.reshape(shape))
     lobe = contact_lobe(drive, input_angle, pin, direction)
     offset = profile_error[case, lobe]
-    z1, n = drive.z1, drive.ring_pins
-    if profile_error.shape[1] > z1:  # and the pin's own shortfall
-        offset = offset + profile_error[case, z1 + pin]
-    if not placed(drive, profile_error):
-        return flank_contact(drive, input_angle, pin, offset, direction)
-    place = (profile_error[case, z1 + n + pin], profile_error[case, z1 + 2 * n + pin], profile_error[case, z1 + 3 * n])
-    return flank_contact(drive, input_angle, pin, offset, direction, place)
+    if profile_error.shape[1] > drive.z1:  # and the pin's own shortfall
+        offset = offset + profile_error[case, drive.z1 + pin]
+    return flank_contact(drive, input_angle, pin, offset, direction)
 
 
 def flank_contact(
-    drive: Drive,
-    input_angle: np.ndarray,
-    pin: np.ndarray,
-    lobe_error: np.ndarray,
-    direction: int,
-    place: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
 ) -> _Contact:
     """:func:`pin_contact` with the profile error of the touched lobe given per element [mm],
-    and the pin's radial and tangential displacement and the eccentricity's error (None: as
-    designed) (:func:`case_errors`).
+    the pins at their designed places.
 
-    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank_at`).
+    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank`).
     """
-    radial, tangential, centre = (0.0, 0.0, 0.0) if place is None else place
-    input_angle, pin, delta, radial, tangential, centre = np.broadcast_arrays(
-        input_angle, pin, lobe_error, radial, tangential, centre
-    )
+    input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
     shape = delta.shape
     rotation, rate = np.empty(delta.size), np.empty(delta.size)
-
-    def flat(values, kind=float):  # a writeable copy where broadcast
-        return np.array(values, dtype=kind, order="C").ravel()
-
     contact.flanks(
         float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
-        flat(input_angle), flat(pin, np.int64), flat(delta), flat(radial), flat(tangential),
-        drive.eccentricity + flat(centre), rotation, rate,
+        np.require(input_angle, float, ["C", "W"]).ravel(), np.require(pin, np.int64, ["C", "W"]).ravel(),
+        np.require(delta, float, ["C", "W"]).ravel(), rotation, rate,
     )  # fmt: skip
     return _Contact(rotation.reshape(shape), rate.reshape(shape))
 
@@ -495,6 +511,7 @@ def bore_limits(
     eccentricity: np.ndarray | float | None = None,
     bores: np.ndarray | None = None,
     pins: np.ndarray | None = None,
+    strict: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each bore's own limit of the output-flange rotation ``ψ`` [rad], ``(..., N_cs)``.
 
@@ -504,8 +521,10 @@ def bore_limits(
     ``|O2|`` (default ``e``), against ``input_angle`` (the reach ``e + Δd_j`` is the bore's
     and the pin's, of the designed ``e``); ``bores`` and ``pins``, the bores' centres ``b_j``
     on the disc and the pins' ``p_j`` on the flange (complex [mm], default both ``r_j`` on the
-    bolt circle), against ``(..., N_cs)``. Also returns the bore centres ``A_j`` and the pins'
-    ``p_j`` (complex) [mm].
+    bolt circle), against ``(..., N_cs)``. ``strict``: NaN for a bore that holds its pin at no
+    flange angle (``||A_j| − |p_j|| > e + Δd_j``: parts off their places), else that bore's
+    range closes to its middle. Also returns the bore centres ``A_j`` and the pins' ``p_j``
+    (complex) [mm].
     """
     nominal, radius = _bore_geometry(drive)
     distance = drive.eccentricity if eccentricity is None else np.asarray(eccentricity)
@@ -518,6 +537,8 @@ def bore_limits(
         length = np.abs(pins)
     cos_half = (np.abs(a) ** 2 + length**2 - reach**2) / (2 * np.abs(a) * length)
     half = np.arccos(np.clip(cos_half, -1.0, 1.0))
+    if strict:
+        half = np.where(cos_half > 1.0 + 1e-12, np.nan, half)
     middle = np.angle(a * np.conj(pins))
     return middle + side * half, a, pins
 
@@ -556,7 +577,9 @@ class _Mechanism:
 
         return _Mechanism(self.clearance[index], self.eccentricity[index], take(self.bores), take(self.pins))
 
-    def limits(self, drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, side: int) -> np.ndarray:
+    def limits(
+        self, drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, side: int, strict: bool = False
+    ) -> np.ndarray:
         """:func:`bore_limits` of each case at angles ``(S,)`` or ``(S, A)``: ``(S[, A], N_cs)``."""
         if np.ndim(input_angle) == 2:
 
@@ -564,9 +587,9 @@ class _Mechanism:
                 return None if values is None else values[:, None, :]
 
             return bore_limits(drive, input_angle, disc_angle, self.clearance[:, None, :], side,
-                               self.eccentricity[:, None], per(self.bores), per(self.pins))[0]  # fmt: skip
+                               self.eccentricity[:, None], per(self.bores), per(self.pins), strict)[0]  # fmt: skip
         return bore_limits(drive, input_angle, disc_angle, self.clearance, side, self.eccentricity, self.bores,
-                           self.pins)[0]  # fmt: skip
+                           self.pins, strict)[0]  # fmt: skip
 
 
 def _output_range(
@@ -704,6 +727,8 @@ def solve(
     ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s, signed=True)
     if ring is not None and ring.shape[0] != s:
         raise ValueError(f"ring_error has {ring.shape[0]} cases, profile_error {s}")
+    if placement is not None and placement.cases != s:
+        raise ValueError(f"placement has {placement.cases} cases, profile_error {s}")
     delta = case_errors(drive, lobes, ring, placement)
     least, largest = _offset_range(drive, delta)
     if np.any(least < 0):
@@ -725,11 +750,13 @@ def solve(
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
     if _displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
+        _check_ring_room(drive, delta)
         room = lag.rotation - tooth_envelope(drive, cycle_grid, delta, -1).rotation
-        if np.any(room.min(axis=1) < -1e-12):
-            raise ValueError(
+        if np.any(room.min(axis=1) < -ROOM):
+            raise AssemblyError(
+                "ring",
                 "the ring pins' places and the eccentricity leave the disc no room: a pin stands into it "
-                "(more profile modification, or smaller displacements)"
+                "(more profile modification, or smaller displacements)",
             )
     switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
     deviation = fluctuation_of(lag.rate, z1).max(axis=1)
@@ -753,8 +780,15 @@ def solve(
         if np.any(clearance < 0):
             raise ValueError("a bore tighter than its pin's orbit (d_cs + 2e) cannot let the pin turn")
         mechanism = _Mechanism.of(drive, clearance, delta, placement)
-        phi0 = _phase_a(drive, delta)
-        dphi = _phase_b(drive, delta, mechanism, phi0) - phi0
+        # Table 13's convention starts from the designed zero (disc and flange at 0); parts
+        # off their places have none: NaN.
+        moved = _displaced(drive, delta) | (mechanism.bores is not None)
+        phi0 = np.full(s, np.nan)
+        dphi = np.full(s, np.nan)
+        if not moved.all():
+            rest = np.flatnonzero(~moved)
+            phi0[rest] = _phase_a(drive, delta[rest])
+            dphi[rest] = _phase_b(drive, delta[rest], mechanism[rest], phi0[rest]) - phi0[rest]
         if uniform:
             lost_motion = _lost_motion_uniform(drive, delta, mechanism, lag, grid)
         else:
@@ -778,28 +812,33 @@ def solve(
 
 
 def solve_or_nan(
-    drive: Drive, profile_error: np.ndarray, bore_error: np.ndarray | None, names, ring_error=None, **options
+    drive: Drive,
+    profile_error: np.ndarray,
+    bore_error: np.ndarray | None,
+    names,
+    ring_error=None,
+    placement: Placement | None = None,
+    **options,
 ) -> dict:
     """:func:`solve` of cases ``(S, z1)``, the figures ``names`` as arrays ``(S,)``, and
-    ``solved`` ``(S,)``: a case the solver cannot solve (:class:`SolverError`) gets NaN
-    figures and ``solved`` False, and the other cases of the batch are not lost."""
+    ``solved`` ``(S,)``: a case the solver cannot solve (:class:`SolverError`) or whose parts
+    stand into each other (:class:`AssemblyError`) gets NaN figures and ``solved`` False,
+    and the other cases of the batch are not lost."""
     try:
-        exact = solve(drive, profile_error, bore_error, ring_error=ring_error, **options)
+        exact = solve(drive, profile_error, bore_error, ring_error=ring_error, placement=placement, **options)
         return {**{name: getattr(exact, name) for name in names}, "solved": np.ones(len(profile_error), bool)}
-    except SolverError:
+    except (SolverError, AssemblyError):
         if len(profile_error) == 1:
             return {**{name: np.full(1, np.nan) for name in names}, "solved": np.zeros(1, bool)}
-    parts = [
-        solve_or_nan(
-            drive,
-            profile_error[i : i + 1],
-            None if bore_error is None else bore_error[i : i + 1],
-            names,
-            None if ring_error is None else ring_error[i : i + 1],
-            **options,
-        )
+
+    def one(values, i):
+        return None if values is None else values[i : i + 1]
+
+    cases = (
+        (profile_error[i : i + 1], one(bore_error, i), names, one(ring_error, i), one(placement, i))
         for i in range(len(profile_error))
-    ]
+    )
+    parts = [solve_or_nan(drive, *case, **options) for case in cases]
     return {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
 
 
@@ -814,6 +853,22 @@ def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.nd
     lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1), periodic)
     # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
     return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
+
+
+def _check_ring_room(drive: Drive, delta: np.ndarray) -> None:
+    """Refuse a pin that comes nearer the disc's centre than the valley roots: at its
+    closest (the eccentric pointing at it) it sits at a root, which no flank's contact
+    sees (the pin is below both flanks). Every pin meets every valley in a few turns."""
+    z1, n = drive.z1, drive.ring_pins
+    radial, tangential = delta[:, z1 + n : z1 + 2 * n], delta[:, z1 + 2 * n : z1 + 3 * n]
+    closest = np.hypot(drive.pin_circle_radius + radial, tangential) - centre_distance(drive, delta)[:, None]
+    root = drive.pin_circle_radius - drive.eccentricity - delta[:, :z1].min(axis=1)[:, None] - delta[:, z1 : z1 + n]
+    if np.any(closest < root - 1e-12):
+        raise AssemblyError(
+            "ring",
+            "a ring pin comes nearer the disc's centre than its valleys' roots: it stands into the disc "
+            "(an eccentric longer, or a pin further in, than the profile modification allows)",
+        )
 
 
 def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
@@ -987,15 +1042,17 @@ def _lost_motion(
     """
     z1 = drive.z1
     nominal = -turn / z1
-    upper = mechanism.limits(drive, turn, nominal + lag, +1)  # (S, A, N_cs)
-    lower = mechanism.limits(drive, turn, nominal + lead, -1)
+    moved = _displaced(drive, delta) | (mechanism.bores is not None)
+    upper = mechanism.limits(drive, turn, nominal + lag, +1, moved.any())  # (S, A, N_cs)
+    lower = mechanism.limits(drive, turn, nominal + lead, -1, moved.any())
     top, bottom = upper.min(-1), lower.max(-1)
     grid_play = top - bottom
-    moved = _displaced(drive, delta) | (mechanism.bores is not None)
-    if np.any(moved & (grid_play.min(axis=1) < -1e-12)):  # no output angle fits every bore
-        raise ValueError(
+    jammed = np.isnan(grid_play).any(axis=1) | (grid_play.min(axis=1) < -ROOM)
+    if np.any(moved & jammed):  # no output angle fits every bore
+        raise AssemblyError(
+            "bores",
             "the eccentricity and the bores' and output pins' places leave the output pins no room in their bores "
-            "at some input angle (displacements larger than the bores' clearance takes up)"
+            "at some input angle (displacements larger than the bores' clearance takes up)",
         )
     best = grid_play.max(axis=1)
     # Every grid maximum whose neighbourhood can hold more than the largest grid value:

@@ -202,13 +202,13 @@ def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, radial, tangential
     where it cannot touch), its lever arm about the disc centre [mm] and the profile's
     signed radius of curvature there [mm]; each pin ``radial`` out and ``tangential`` on
     from its place ``(N,)``, the disc's centre at ``centre`` from the input axis [mm]."""
+    turn = contact.ring_turn(z1, r, tangential)
     for a in range(angles.size):
         phi = angles[a]
         for k in range(int(n)):
-            lobe = contact.lobe(z1, n, direction, phi, k)
-            lam, _, exists, theta, _ = contact.flank_at(
-                z1, n, r, e, direction, phi, k, delta[k, lobe], radial[k], tangential[k], centre
-            )
+            (lam, _, exists, theta, _), lobe = contact.flank_at(
+                z1, n, r, e, direction, phi, k, delta[k], 0.0, radial[k], tangential[k], centre, turn
+            )  # delta[k]: the offsets pin k meets, its shortfall in
             if not exists or not math.isfinite(lam):
                 rotation[a, k], arm[a, k], radius[a, k] = direction * np.inf, np.nan, np.nan
                 continue
