@@ -255,7 +255,7 @@ def test_displaced_pins_and_eccentric_touch_the_disc_where_the_solver_says():
     shift = -0.0015
     angles = rng.uniform(0, 2 * np.pi, 4)
     rows = case_errors(drive, delta, None, Placement.of(drive, 1, pin_radial=radial, pin_tangential=tangential,
-                                                         eccentricity=shift))  # fmt: skip
+                                                         eccentricity_error=shift))  # fmt: skip
     envelope = tooth_envelope(drive, angles, rows, +1)
     for phi, lag, carrier in zip(angles, envelope.rotation[0], envelope.pin[0], strict=True):
         disc = lag - phi / drive.z1
@@ -316,7 +316,7 @@ def test_a_short_eccentric_gives_its_first_order_lost_motion():
     # 1 µm short (the offset alone: 6e-5).
     drive = table1_drive(43)
     profile = np.full((1, drive.z1), 0.003)
-    eccentric = Placement.of(drive, 1, eccentricity=-0.001)
+    eccentric = Placement.of(drive, 1, eccentricity_error=-0.001)
     short = solve(drive, profile, np.zeros((1, 8)), placement=eccentric).lost_motion_arcmin[0]
     plain = solve(drive, profile, np.zeros((1, 8))).lost_motion_arcmin[0]
     assert short - plain > 0.15  # the eccentric's own part, some 0.16 arcmin
@@ -328,11 +328,11 @@ def test_parts_that_stand_into_each_other_are_refused_and_parts_that_fit_are_not
     profile, bores = np.full((1, drive.z1), 0.003), np.zeros((1, 8))
     # An eccentric longer than the modification: the pin it points at sits below the root.
     with pytest.raises(AssemblyError, match="roots") as refused:
-        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity=0.004))
+        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity_error=0.004))
     assert refused.value.parts == "ring"
     # Bores without clearance and an eccentric 10 nm long: no flange angle holds every pin.
     with pytest.raises(AssemblyError, match="output pins no room") as refused:
-        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity=1e-5))
+        solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity_error=1e-5))
     assert refused.value.parts == "bores"
     # Bores and pins 1 µm and 50 µm out alike fit, without an offset and without clearance.
     for rho in (0.001, 0.05):
@@ -386,7 +386,7 @@ def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bor
     n = drive.output.output_pins
     parts = {name: rng.uniform(-0.004, 0.004, (1, n)) for name in
              ("bore_radial", "bore_tangential", "output_pin_radial", "output_pin_tangential")}  # fmt: skip
-    placement = Placement.of(drive, 1, eccentricity=-0.002, **parts)
+    placement = Placement.of(drive, 1, eccentricity_error=-0.002, **parts)
     clearance = rng.uniform(0.01, 0.02, (1, n))
     rows = case_errors(drive, np.zeros((1, drive.z1)), None, placement)
     mechanism = _Mechanism.of(drive, clearance, rows, placement)
@@ -440,7 +440,7 @@ def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_
     wider = dataclasses.replace(drive, output=dataclasses.replace(drive.output, bolt_circle_diameter=80.04))
     same = solve(wider, np.full((1, 43), 0.003), np.zeros((1, 8)))
     assert out[2]["lost_motion_arcmin"] == pytest.approx(same.lost_motion_arcmin[0], rel=1e-9)
-    placement = Placement.of(drive, 1, pin_radial=0.001, eccentricity=-0.0005, bore_radial=0.0002)
+    placement = Placement.of(drive, 1, pin_radial=0.001, eccentricity_error=-0.0005, bore_radial=0.0002)
     loaded = solve_loaded(drive, np.full((1, 43), 0.003), np.zeros((1, 8)), Load(300.0, 10.0), placement=placement)
     assert out[3]["loaded_lost_motion_arcmin"] == pytest.approx(loaded["loaded_lost_motion_arcmin"][0], rel=1e-9)
     for bad, column in (("0,-0.001,,,,,", "pin_circle_error_mm"), ("0,,0.001,,,,", "eccentricity_error_mm"),
@@ -461,7 +461,7 @@ def test_the_loaded_drive_takes_the_places():
     drive = table1_drive(43)
     profile, bore, _ = _errors(drive, 1, seed=9)
     profile += 0.002  # room for the eccentric
-    placement = Placement.of(drive, 1, pin_radial=0.002, eccentricity=-0.001, bore_tangential=0.003)
+    placement = Placement.of(drive, 1, pin_radial=0.002, eccentricity_error=-0.001, bore_tangential=0.003)
     rigid = solve(drive, profile, bore, placement=placement).lost_motion_arcmin[0]
     small = Load(rated_torque_nm=300.0, face_width_mm=10.0, test_torque_nm=0.003)
     # The loaded grid's largest play (16 angles a pitch) can only fall short of the rigid

@@ -46,7 +46,7 @@ from .files import atomic_write, output_path
 from .text import ENCODING, decimal
 
 PLACES = {  # column: Placement field
-    "pin_circle_error_mm": "pin_radial", "eccentricity_error_mm": "eccentricity",
+    "pin_circle_error_mm": "pin_radial", "eccentricity_error_mm": "eccentricity_error",
     "bore_circle_error_mm": "bore_radial", "bolt_circle_error_mm": "output_pin_radial",
 }  # fmt: skip
 PARTS = {  # the columns that can leave each side no room (kinematics.AssemblyError.parts)

@@ -152,7 +152,7 @@ class Placement:
 
     pin_radial: np.ndarray
     pin_tangential: np.ndarray
-    eccentricity: np.ndarray
+    eccentricity_error: np.ndarray
     bore_radial: np.ndarray
     bore_tangential: np.ndarray
     output_pin_radial: np.ndarray
@@ -160,8 +160,8 @@ class Placement:
 
     @classmethod
     def of(cls, drive: Drive, cases: int, **values: object) -> Placement | None:
-        """Each of :data:`PLACES` given as a scalar, ``(S,)`` or ``(S, count)`` (the eccentricity
-        a scalar or ``(S,)``), the rest 0; None where everything is in place. A ``ValueError``
+        """Each of :data:`PLACES` given as a scalar, ``(S,)`` or ``(S, count)`` (the eccentricity's
+        error a scalar or ``(S,)``), the rest 0; None where everything is in place. A ``ValueError``
         names a value of the wrong shape or not finite."""
         unknown = set(values) - set(PLACES)
         if unknown:
@@ -170,10 +170,10 @@ class Placement:
         arrays = {}
         for name in PLACES:
             value = values.get(name)
-            if name == "eccentricity":
+            if name == "eccentricity_error":
                 array = np.broadcast_to(np.asarray(0.0 if value is None else value, dtype=float), (cases,)).copy()
                 if not np.all(np.isfinite(array)):
-                    raise ValueError("eccentricity must be finite [mm]")
+                    raise ValueError("eccentricity_error must be finite [mm]")
             elif name.startswith("pin_"):
                 array = _as_cases(0.0 if value is None else value, drive.ring_pins, name, cases, signed=True)
             else:
@@ -188,8 +188,8 @@ class Placement:
         return cls(**arrays)
 
     def __post_init__(self) -> None:
-        cases = self.eccentricity.shape[0]
-        if self.eccentricity.ndim != 1 or any(getattr(self, name).shape[0] != cases for name in PLACES):
+        cases = self.eccentricity_error.shape[0]
+        if self.eccentricity_error.ndim != 1 or any(getattr(self, name).shape[0] != cases for name in PLACES):
             raise ValueError(f"every place needs one row per case ({cases})")
 
     def __getitem__(self, index: object) -> Placement:
@@ -197,12 +197,12 @@ class Placement:
 
     @property
     def cases(self) -> int:
-        return self.eccentricity.shape[0]
+        return self.eccentricity_error.shape[0]
 
     @property
     def ring_moved(self) -> bool:
         """Whether a ring pin or the eccentric is off its place."""
-        return bool(np.any(self.pin_radial) or np.any(self.pin_tangential) or np.any(self.eccentricity))
+        return bool(np.any(self.pin_radial) or np.any(self.pin_tangential) or np.any(self.eccentricity_error))
 
     @property
     def bores_moved(self) -> bool:
@@ -211,7 +211,7 @@ class Placement:
                     or np.any(self.output_pin_tangential))  # fmt: skip
 
 
-PLACES = ("pin_radial", "pin_tangential", "eccentricity", "bore_radial", "bore_tangential", "output_pin_radial",
+PLACES = ("pin_radial", "pin_tangential", "eccentricity_error", "bore_radial", "bore_tangential", "output_pin_radial",
           "output_pin_tangential")  # fmt: skip
 
 
@@ -234,25 +234,25 @@ def case_errors(
     ring = np.zeros((s, n)) if ring_error is None else ring_error
     parts = [profile_error, np.asarray(ring, dtype=float)]
     if placement is not None and placement.ring_moved:
-        parts += [placement.pin_radial, placement.pin_tangential, placement.eccentricity[:, None]]
+        parts += [placement.pin_radial, placement.pin_tangential, placement.eccentricity_error[:, None]]
     return np.concatenate(parts, axis=1)
 
 
-def placed(drive: Drive, errors: np.ndarray) -> bool:
+def carries_places(drive: Drive, errors: np.ndarray) -> bool:
     """Whether case rows (:func:`case_errors`) carry the pins' places and the eccentricity."""
     return errors.shape[-1] > drive.z1 + drive.ring_pins
 
 
 def _displaced(drive: Drive, errors: np.ndarray) -> np.ndarray:
     """Which cases ``(S,)`` have a pin off its place or the eccentricity off."""
-    if not placed(drive, errors):
+    if not carries_places(drive, errors):
         return np.zeros(errors.shape[0], bool)
     return np.any(errors[:, drive.z1 + drive.ring_pins :] != 0, axis=1)
 
 
 def centre_distance(drive: Drive, errors: np.ndarray) -> np.ndarray:
     """The as-built eccentricity of each case ``(S,)`` [mm] (:func:`case_errors`)."""
-    if not placed(drive, errors):
+    if not carries_places(drive, errors):
         return np.full(errors.shape[0], drive.eccentricity)
     return drive.eccentricity + errors[:, drive.z1 + 3 * drive.ring_pins]
 
@@ -300,7 +300,7 @@ def pin_contact(
         If a contact that exists does not converge.
     """
     input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
-    if placed(drive, profile_error):  # the lobe met follows the pin's own valley
+    if carries_places(drive, profile_error):  # the lobe met follows the pin's own valley
         shape = input_angle.shape
         rotation, rate = np.empty(input_angle.size), np.empty(input_angle.size)
         contact.placed_flanks(
@@ -988,7 +988,7 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
     turns = np.arange(-1, int(np.ceil(stop / (2 * np.pi))) + 1)
     pin = np.arange(n).repeat(turns.size)  # (P,)
     laps = 2 * np.pi * np.tile(turns, n)
-    if placed(drive, delta):  # each pin's own distance and angle from the ring's axis, (S, N)
+    if carries_places(drive, delta):  # each pin's own distance and angle from the ring's axis, (S, N)
         nominal = 2 * np.pi * np.arange(n) / n
         radial, tangential = delta[:, z1 + n : z1 + 2 * n], delta[:, z1 + 2 * n : z1 + 3 * n]
         distance, pin_angle = np.hypot(r + radial, tangential), nominal + np.arctan2(tangential, r + radial)

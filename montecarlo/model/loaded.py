@@ -352,7 +352,7 @@ def twist(
     t = abs(torque_nm) * 1000.0  # N·mm
     ring_place = None
     if placement is not None and placement.ring_moved:
-        ring_place = (placement.pin_radial[0], placement.pin_tangential[0], placement.eccentricity[0])
+        ring_place = (placement.pin_radial[0], placement.pin_tangential[0], placement.eccentricity_error[0])
     ring = _ring_side(drive, angles, delta, direction, ring_place)
     psi, forces = _balance(load, ring, t)
     disc = -angles / drive.z1 + ring.first + direction * psi
@@ -361,7 +361,7 @@ def twist(
     places = (None,) * 3
     if placement is not None:
         centres = part_centres(drive, placement)
-        places = (drive.eccentricity + placement.eccentricity[0], *(None if c is None else c[0] for c in centres))
+        places = (drive.eccentricity + placement.eccentricity_error[0], *(None if c is None else c[0] for c in centres))
     bores = _bore_side(drive, angles, disc, clearance, direction, places)
     turn, _ = _balance(load, bores, t)
     return bores.first + direction * turn, forces
