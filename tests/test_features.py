@@ -8,8 +8,9 @@ from scipy.optimize import minimize_scalar
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import AssemblyError, Placement, actual_curve, case_errors, solve, tooth_envelope
+from montecarlo.model.kinematics import actual_curve, case_errors, solve, tooth_envelope
 from montecarlo.model.loaded import Load, solve_loaded
+from montecarlo.model.places import AssemblyError, Placement
 from montecarlo.paper.reproduce import table1_drive
 
 RIGID = ("fluctuation_percent", "te_pp_arcsec", "phi0_rad", "dphi_rad", "lost_motion_arcmin")

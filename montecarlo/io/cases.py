@@ -38,9 +38,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import Drive
-from ..model.kinematics import AssemblyError, Placement, SolverError, max_profile_error, solve
+from ..model.kinematics import SolverError, max_profile_error, solve
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import Load, LoadError, solve_loaded
+from ..model.places import AssemblyError, Placement
 from .drive_keys import DRIVE_KEYS, LOAD_KEYS, MECHANISM, read_drive, read_load
 from .files import atomic_write, output_path
 from .text import ENCODING, decimal
@@ -49,7 +50,7 @@ PLACES = {  # column: Placement field
     "pin_circle_error_mm": "pin_radial", "eccentricity_error_mm": "eccentricity_error",
     "bore_circle_error_mm": "bore_radial", "bolt_circle_error_mm": "output_pin_radial",
 }  # fmt: skip
-PARTS = {  # the columns that can leave each side no room (kinematics.AssemblyError.parts)
+PARTS = {  # the columns that can leave each side no room (places.AssemblyError.parts)
     "ring": ("pin_circle_error_mm", "eccentricity_error_mm"),
     "bores": ("eccentricity_error_mm", "bore_circle_error_mm", "bolt_circle_error_mm"),
 }
@@ -75,7 +76,7 @@ class Case:
     places: tuple[tuple[str, float], ...] = ()  # (column, value) of the places given (PLACES)
 
     def placement(self) -> Placement | None:
-        """The row's parts' places (:class:`~montecarlo.model.kinematics.Placement`)."""
+        """The row's parts' places (:class:`~montecarlo.model.places.Placement`)."""
         return Placement.of(self.drive, 1, **{PLACES[column]: value for column, value in self.places})
 
 

@@ -29,6 +29,7 @@ from ..numerics.roots import GOLDEN, golden_steps, rtsafe
 from ..numerics.threads import in_slices
 from . import contact
 from .geometry import Drive
+from .places import AssemblyError, Placement, as_cases, part_centres
 
 ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
@@ -39,16 +40,6 @@ _SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
 
 class SolverError(RuntimeError):
     """A contact, switch or backlash solve that did not converge."""
-
-
-class AssemblyError(ValueError):
-    """Parts off their places (:class:`Placement`) that stand into each other: a ring pin
-    into the disc (``parts`` "ring") or an output pin into its bore's wall at every output
-    angle (``parts`` "bores"). The drive cannot be assembled or turned."""
-
-    def __init__(self, parts: str, message: str):
-        super().__init__(message)
-        self.parts = parts
 
 
 ROOM = 1e-9  # [rad] a disc's or a flange's range may close by this much (round-off of contacts near a root)
@@ -139,80 +130,6 @@ def pair_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray 
     if ring_error is None:
         return np.broadcast_to(profile_error[:, None, :], (s, n, drive.z1))
     return profile_error[:, None, :] + np.asarray(ring_error, dtype=float)[:, :, None]
-
-
-@dataclass(frozen=True)
-class Placement:
-    """How far each case's features sit from their designed places [mm] (docs/model.md §2.4):
-    the ring pins' centres out from the pin circle and on along it (counter-clockwise),
-    ``(S, N)``; the eccentricity's error (the disc centre's distance from the input axis less
-    ``e``), ``(S,)``; the bores' centres on the disc and the output pins' on the flange, out
-    from the bolt circle and on along it, ``(S, N_cs)``. The disc's profile is the designed
-    one, of ``R`` and ``e``; so is the reach ``e + Δd_j`` of a bore with its pin."""
-
-    pin_radial: np.ndarray
-    pin_tangential: np.ndarray
-    eccentricity_error: np.ndarray
-    bore_radial: np.ndarray
-    bore_tangential: np.ndarray
-    output_pin_radial: np.ndarray
-    output_pin_tangential: np.ndarray
-
-    @classmethod
-    def of(cls, drive: Drive, cases: int, **values: object) -> Placement | None:
-        """Each of :data:`PLACES` given as a scalar, ``(S,)`` or ``(S, count)`` (the eccentricity's
-        error a scalar or ``(S,)``), the rest 0; None where everything is in place. A ``ValueError``
-        names a value of the wrong shape or not finite."""
-        unknown = set(values) - set(PLACES)
-        if unknown:
-            raise ValueError(f"unknown placement {sorted(unknown)}")
-        bores = drive.output.output_pins if drive.output is not None else 0
-        arrays = {}
-        for name in PLACES:
-            value = values.get(name)
-            if name == "eccentricity_error":
-                array = np.broadcast_to(np.asarray(0.0 if value is None else value, dtype=float), (cases,)).copy()
-                if not np.all(np.isfinite(array)):
-                    raise ValueError("eccentricity_error must be finite [mm]")
-            elif name.startswith("pin_"):
-                array = _as_cases(0.0 if value is None else value, drive.ring_pins, name, cases, signed=True)
-            else:
-                if value is not None and bores == 0:
-                    raise ValueError(f"{name} needs an output mechanism")
-                array = _as_cases(0.0 if value is None else value, bores, name, cases, signed=True)
-            if array.shape[0] != cases:
-                raise ValueError(f"{name} has {array.shape[0]} cases, profile_error {cases}")
-            arrays[name] = array
-        if not any(np.any(array != 0) for array in arrays.values()):
-            return None
-        return cls(**arrays)
-
-    def __post_init__(self) -> None:
-        cases = self.eccentricity_error.shape[0]
-        if self.eccentricity_error.ndim != 1 or any(getattr(self, name).shape[0] != cases for name in PLACES):
-            raise ValueError(f"every place needs one row per case ({cases})")
-
-    def __getitem__(self, index: object) -> Placement:
-        return Placement(**{name: getattr(self, name)[index] for name in PLACES})
-
-    @property
-    def cases(self) -> int:
-        return self.eccentricity_error.shape[0]
-
-    @property
-    def ring_moved(self) -> bool:
-        """Whether a ring pin or the eccentric is off its place."""
-        return bool(np.any(self.pin_radial) or np.any(self.pin_tangential) or np.any(self.eccentricity_error))
-
-    @property
-    def bores_moved(self) -> bool:
-        """Whether a bore or an output pin is off its place."""
-        return bool(np.any(self.bore_radial) or np.any(self.bore_tangential) or np.any(self.output_pin_radial)
-                    or np.any(self.output_pin_tangential))  # fmt: skip
-
-
-PLACES = ("pin_radial", "pin_tangential", "eccentricity_error", "bore_radial", "bore_tangential", "output_pin_radial",
-          "output_pin_tangential")  # fmt: skip
 
 
 def case_errors(
@@ -543,18 +460,6 @@ def bore_limits(
     return middle + side * half, a, pins
 
 
-def part_centres(drive: Drive, placement: Placement | None) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The bores' centres on the disc and the output pins' on the flange, complex ``(S, N_cs)``
-    [mm] (:class:`Placement`); None for both where every bore and pin is in place."""
-    if placement is None or not placement.bores_moved:
-        return None, None
-    radius = drive.output.bolt_circle_diameter / 2
-    turn = np.exp(1j * drive.output.bore_angles)
-    bores = (radius + placement.bore_radial + 1j * placement.bore_tangential) * turn
-    pins = (radius + placement.output_pin_radial + 1j * placement.output_pin_tangential) * turn
-    return bores, pins
-
-
 @dataclass(frozen=True)
 class _Mechanism:
     """Each case's output mechanism as built: the bores' whole radial clearance ``(S, N_cs)``
@@ -648,19 +553,6 @@ class Solution:
     carrying_pin: np.ndarray
 
 
-def _as_cases(value: object, per_case: int, name: str, cases: int | None = None, signed: bool = False) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.ndim == 0:
-        array = np.full((cases or 1, per_case), float(array))
-    elif array.ndim == 1:
-        array = np.repeat(array[:, None], per_case, axis=1)
-    if array.ndim != 2 or array.shape[1] != per_case:
-        raise ValueError(f"{name} must have shape (S,) or (S, {per_case}), got {np.shape(value)}")
-    if not np.all(np.isfinite(array)) or (not signed and np.any(array < 0)):
-        raise ValueError(f"{name} must be finite{'' if signed else ' and non-negative'} [mm]")
-    return array
-
-
 def max_profile_error(drive: Drive) -> float:
     """Largest profile error the solver accepts, half the eccentricity [mm].
 
@@ -720,11 +612,22 @@ def solve(
     Returns
     -------
     Solution
+        With parts off their places ``phi0_rad`` and ``dphi_rad`` are NaN: Table 13's
+        convention starts from the designed zero.
+
+    Raises
+    ------
+    AssemblyError
+        Parts that stand into each other (docs/model.md §2.4).
+    SolverError
+        A contact, switch or backlash solve that did not converge.
+    ValueError
+        Errors of the wrong shape, not finite, or not small against the eccentricity.
     """
     z1, n = drive.z1, drive.ring_pins
-    lobes = _as_cases(profile_error, z1, "profile_error")
+    lobes = as_cases(profile_error, z1, "profile_error")
     s = lobes.shape[0]
-    ring = None if ring_error is None else _as_cases(ring_error, n, "ring_error", s, signed=True)
+    ring = None if ring_error is None else as_cases(ring_error, n, "ring_error", s, signed=True)
     if ring is not None and ring.shape[0] != s:
         raise ValueError(f"ring_error has {ring.shape[0]} cases, profile_error {s}")
     if placement is not None and placement.cases != s:
@@ -771,7 +674,7 @@ def solve(
 
     phi0 = dphi = lost_motion = np.full(s, np.nan)
     if drive.output is not None:
-        clearance = _as_cases(
+        clearance = as_cases(
             0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s, signed=True
         )
         if clearance.shape[0] != s:

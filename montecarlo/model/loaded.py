@@ -44,7 +44,8 @@ from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, Placement, bore_limits, pair_errors, part_centres
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits, pair_errors
+from .places import Placement, part_centres
 
 LAWS = ("hertz", "linear")
 _NEVER = 1e3  # [rad] the gap of a contact that cannot close
@@ -255,7 +256,7 @@ def ring_contacts(
     radii of that offset and the nominal pin, a few micrometres on millimetres of
     curvature being a part in 10³ of a logarithm's argument). ``place``: each pin's radial
     and tangential displacement ``(N,)`` and the eccentricity's error [mm]
-    (:class:`montecarlo.model.kinematics.Placement`; None: as designed)."""
+    (:class:`montecarlo.model.places.Placement`; None: as designed)."""
     n = drive.ring_pins
     shape = (angles.size, n)
     delta = np.broadcast_to(np.asarray(delta, dtype=float), (n, drive.z1))
@@ -347,7 +348,7 @@ def twist(
 
     ``clearance`` is each bore's whole radial clearance (designed plus error) [mm]; None
     without an output mechanism (the twist is then the disc's). ``placement``: one case's
-    parts off their places (:class:`montecarlo.model.kinematics.Placement`, None: as designed)."""
+    parts off their places (:class:`montecarlo.model.places.Placement`, None: as designed)."""
     direction = 1 if torque_nm > 0 else -1
     t = abs(torque_nm) * 1000.0  # N·mm
     ring_place = None
