@@ -203,7 +203,7 @@ def test_a_run_that_disagrees_everywhere_stops_keeps_its_chunks_and_runs_exactly
 
 def test_a_sample_the_exact_solver_cannot_solve_keeps_its_fast_figures(small, monkeypatch):
     from montecarlo.model import kinematics
-    from montecarlo.model.kinematics import SolverError
+    from montecarlo.model.envelope import SolverError
 
     real = kinematics.solve
 

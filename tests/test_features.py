@@ -7,8 +7,9 @@ from scipy.optimize import minimize_scalar
 
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
+from montecarlo.model.envelope import actual_curve, case_errors, tooth_envelope
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import actual_curve, case_errors, solve, tooth_envelope
+from montecarlo.model.kinematics import solve
 from montecarlo.model.loaded import Load, solve_loaded
 from montecarlo.model.places import AssemblyError, Placement
 from montecarlo.paper.reproduce import table1_drive
@@ -380,7 +381,7 @@ def test_output_pins_turned_on_the_flange_turn_the_output_and_keep_the_lost_moti
 def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bore_allows():
     # Against a direct test of every bore: the flange's largest and smallest turn at which
     # each pin lies inside its bore, by bisection on the distances alone.
-    from montecarlo.model.kinematics import _Mechanism, _output_range
+    from montecarlo.model.mechanism import Mechanism, output_range
 
     drive = table1_drive(43)
     rng = np.random.default_rng(8)
@@ -390,7 +391,7 @@ def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bor
     placement = Placement.of(drive, 1, eccentricity_error=-0.002, **parts)
     clearance = rng.uniform(0.01, 0.02, (1, n))
     rows = case_errors(drive, np.zeros((1, drive.z1)), None, placement)
-    mechanism = _Mechanism.of(drive, clearance, rows, placement)
+    mechanism = Mechanism.of(drive, clearance, rows, placement)
     r = drive.output.bolt_circle_diameter / 2
     beta = drive.output.bore_angles
     bores = (r + parts["bore_radial"][0] + 1j * parts["bore_tangential"][0]) * np.exp(1j * beta)
@@ -411,7 +412,7 @@ def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bor
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if fits(phi, disc, mid) else (lo, mid)
-            found = _output_range(drive, np.array([[phi]]), np.array([[disc]]), mechanism, side)[0, 0]
+            found = output_range(drive, np.array([[phi]]), np.array([[disc]]), mechanism, side)[0, 0]
             assert found == pytest.approx(lo, abs=1e-12)
 
 

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from montecarlo.model.envelope import actual_curve, tooth_envelope
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import ARCMIN_PER_RAD, actual_curve, solve, tooth_envelope
+from montecarlo.model.kinematics import ARCMIN_PER_RAD, solve
 from montecarlo.paper.reproduce import table1_drive
 
 
@@ -268,13 +269,13 @@ def _bench_sample(seed, profile_grade, bore_grade, sample):
 
 def _dense_play(drive, profile, bore, count):
     """Lost motion [arcmin] from the exact envelopes on ``count`` angles over the turn."""
-    from montecarlo.model.kinematics import _output_range
+    from montecarlo.model.mechanism import output_range
 
     phi = np.linspace(0.0, 2 * np.pi, count + 1)[None, :]
     clearance = bore + drive.designed_bore_clearance
     lag = -phi / drive.z1 + tooth_envelope(drive, phi, profile, +1).rotation
     lead = -phi / drive.z1 + tooth_envelope(drive, phi, profile, -1).rotation
-    play = _output_range(drive, phi, lag, clearance, +1) - _output_range(drive, phi, lead, clearance, -1)
+    play = output_range(drive, phi, lag, clearance, +1) - output_range(drive, phi, lead, clearance, -1)
     return play.max() * ARCMIN_PER_RAD
 
 

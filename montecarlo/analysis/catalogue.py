@@ -9,7 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..model.kinematics import ARCMIN_PER_RAD, pair_errors
+from ..model.envelope import pair_errors
+from ..model.kinematics import ARCMIN_PER_RAD
 from ..model.loaded import solve_loaded, twist
 
 CURVE_POINTS = 24  # torques on each side of the twist curve, from the test torque's tenth to the rated

@@ -286,7 +286,7 @@ def exact_contact(geometry, d, phi, pin, delta, start):
 @njit(cache=True)
 def _gap(geometry, d, phi, p, q, delta, theta):
     """Which of two pins carries: < 0 while ``p`` does, > 0 once ``q`` does (as
-    :func:`montecarlo.model.kinematics.switch_gap`), its slope and whether both contacts
+    :func:`montecarlo.model.envelope.switch_gap`), its slope and whether both contacts
     exist; then both ``μ`` and both rates. ``theta`` holds the contacts' curve
     parameters, updated (warm starts)."""
     mp, rp, ep, theta[0] = exact_contact(geometry, d, phi, p, delta, theta[0])
@@ -1127,7 +1127,7 @@ def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, fi
     (:data:`OK` or why the sample is doubtful). ``delta`` ``(S, z1)`` the lobes' profile
     errors, ``ring`` ``(S, N)`` how much each ring pin's radius falls short: every kernel
     takes the offset each pin meets on each lobe, their sum ``(N, z1)``
-    (:func:`montecarlo.model.kinematics.pair_errors`). Without the GIL: threads take
+    (:func:`montecarlo.model.envelope.pair_errors`). Without the GIL: threads take
     slices (:func:`montecarlo.numerics.threads.in_slices`)."""
     count = int(tables.grid[1])
     values = np.empty((2, count))

@@ -37,8 +37,9 @@ import math
 import numpy as np
 from numba import njit
 
+from ..model.envelope import contact_lobe
 from ..model.geometry import Drive
-from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, contact_lobe
+from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD
 from ..model.loaded import CARRYING, FIGURES, Load, law_coefficients, ring_contacts, solve_loaded_or_nan
 from ..numerics.threads import in_slices
 from .solver import bore_phases, tabulated_errors

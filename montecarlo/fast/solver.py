@@ -4,7 +4,7 @@ On a fixed grid of input angles over one turn, ring pin ``k`` at grid angle ``a`
 touches one lobe ``ℓ(a, k)`` in each turning direction, and its disc rotation ``λ``
 depends on that lobe's profile error ``δ`` alone. So ``λ(δ)``, the rate ``dλ/dφ1`` and
 its derivative are tabulated once per drive, for every ``(a, k)``, as polynomials in
-``x = sqrt(α + β δ)`` fitted to exact solves (:func:`montecarlo.model.kinematics.flank_contact`)
+``x = sqrt(α + β δ)`` fitted to exact solves (:func:`montecarlo.model.envelope.flank_contact`)
 at Chebyshev nodes:
 
 * ``x = sqrt(δ/δ_max)`` for a contact that exists over the whole zone: ``λ`` is analytic
@@ -29,8 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.envelope import contact_lobe, flank_contact, nearest_valley
 from ..model.geometry import Drive
-from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, contact_lobe, flank_contact, nearest_valley, solve_or_nan
+from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, solve_or_nan
 from ..numerics.threads import in_slices
 from . import kernels
 

@@ -37,8 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..model.envelope import SolverError
 from ..model.geometry import Drive
-from ..model.kinematics import SolverError, max_profile_error, solve
+from ..model.kinematics import max_profile_error, solve
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import Load, LoadError, solve_loaded
 from ..model.places import AssemblyError, Placement

@@ -265,7 +265,7 @@ def envelope(z1, n, r, e, direction, angles, profile_error, rotation, rate, carr
     [mm]: each lobe's profile error, then each ring pin's radius shortfall, which pin ``k``
     meets on lobe ``j`` as their sum; or ``(S, z1 + 3N + 1)``, then also each pin's radial
     and tangential displacement and the eccentricity's error
-    (:func:`montecarlo.model.kinematics.case_errors`); into ``rotation``, ``rate`` and
+    (:func:`montecarlo.model.envelope.case_errors`); into ``rotation``, ``rate`` and
     ``carrier`` ``(S, A)``: the smallest ``λ`` (lag, ``direction`` +1) or the largest
     (lead, −1) over the pins, its ``dλ/dφ1`` and its pin
     (the lowest-numbered of equal ones). Each pin's contact starts Newton from the

@@ -1,21 +1,14 @@
-"""Exact kinematics of a cycloidal drive with profile and bore errors (docs/model.md §2–5).
+"""Exact kinematics of a cycloidal drive with profile and bore errors (docs/model.md §2–5):
+the figures of every case.
 
 Array convention, used throughout: cases (samples) first, then input angles, then
 ring pins, ``(S, A, K)``. Per-tooth profile errors are ``(S, z1)`` in lobe order,
 per-bore clearances ``(S, N_cs)`` in bore order (docs/model.md §1.3 layout).
 
-How a contact is solved
------------------------
-With the eccentric at ``φ1`` the disc can only turn about its own centre ``O2``, so in
-the disc frame ring pin ``k`` moves on a circle of radius ``ρ_k = |P_k − O2|``. The pin
-touches the disc where that circle meets the actual pin-centre curve
-``Γ(θ) = C(θ) − δ(θ) n(θ)`` (eq. 1 of the seed, docs/model.md §3.1–3.2): a one-dimensional root
-``|Γ(θ)| = ρ_k`` on one flank, solved by safeguarded Newton inside the flank's bracket.
-Each pin sits in the valley around its nearest root; the falling flank of the lobe
-before it blocks the lag direction, the rising flank of the lobe after it the lead
-direction. The disc rotation follows from the polar angles, its derivative along
-``φ1`` in closed form by implicit differentiation, so the ratio ``i = dφ1/dφ2`` is
-exact at every angle, including both one-sided values where the carrying pin changes.
+The contacts and their envelopes are :mod:`montecarlo.model.envelope`'s, the output
+mechanism's ranges :mod:`montecarlo.model.mechanism`'s. Here: the ratio's fluctuation and
+the transmission error over a cycle (switches solved exactly, the least lag refined), the
+paper's backlash phases and the lost motion over a turn, with its narrow peaks and kinks.
 """
 
 from __future__ import annotations
@@ -26,365 +19,27 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..numerics.roots import GOLDEN, golden_steps, rtsafe
-from ..numerics.threads import in_slices
-from . import contact
+from .envelope import (
+    ANGLE_TOL,
+    Envelope,
+    SolverError,
+    carries_places,
+    case_errors,
+    centre_distance,
+    displaced,
+    dot,
+    locate_switches,
+    offset_range,
+    tooth_envelope,
+)
 from .geometry import Drive
-from .places import AssemblyError, Placement, as_cases, part_centres
+from .mechanism import Mechanism, bore_geometry, output_range
+from .places import AssemblyError, Placement, as_cases
 
 ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
 
-_ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
-_SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
-
-
-class SolverError(RuntimeError):
-    """A contact, switch or backlash solve that did not converge."""
-
-
 ROOM = 1e-9  # [rad] a disc's or a flange's range may close by this much (round-off of contacts near a root)
-
-
-# --------------------------------------------------------------------------- curves
-
-
-def pin_centre_curve(drive: Drive, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nominal pin-centre curve ``C(θ) = R e^{iθ} − e e^{iNθ}`` and its derivatives.
-
-    Parameters
-    ----------
-    drive : Drive
-    theta : ndarray
-        Curve parameter [rad].
-
-    Returns
-    -------
-    c, dc, ddc : ndarray of complex
-        ``C``, ``dC/dθ``, ``d²C/dθ²`` [mm] as complex numbers ``x + iy`` (docs/model.md §2.1).
-    """
-    r, e, n = drive.pin_circle_radius, drive.eccentricity, drive.ring_pins
-    a = r * np.exp(1j * theta)
-    b = e * np.exp(1j * n * theta)
-    return a - b, 1j * (a - n * b), -(a - n * n * b)
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.real(np.conj(a) * b)
-
-
-def actual_curve(drive: Drive, theta: np.ndarray, profile_error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Actual pin-centre curve ``Γ = C − δ n`` and ``dΓ/dθ`` for a piecewise-constant ``δ``.
-
-    ``n`` is the outward unit normal of ``C``; ``δ ≥ 0`` removes material (docs/model.md §2.2).
-    """
-    c, dc, ddc = pin_centre_curve(drive, theta)
-    speed = np.abs(dc)
-    normal = -1j * dc / speed
-    dnormal = -1j * (ddc / speed - dc * _dot(dc, ddc) / speed**3)
-    return c - profile_error * normal, dc - profile_error * dnormal
-
-
-# --------------------------------------------------------------------------- root finding
-
-
-# --------------------------------------------------------------------------- contacts
-
-
-@dataclass(frozen=True)
-class _Contact:
-    """Disc rotation from nominal at first contact, ``λ`` [rad], and ``dλ/dφ1`` [-]."""
-
-    rotation: np.ndarray
-    rate: np.ndarray
-
-
-def nearest_valley(drive: Drive, input_angle: np.ndarray, pin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest lobe root of each pin's nominal contact: its index and ``θ_k − root`` [rad]."""
-    theta_nominal = 2 * np.pi * pin / drive.ring_pins + input_angle / drive.z1
-    valley = np.rint(theta_nominal * drive.z1 / (2 * np.pi))
-    return valley.astype(np.int64), theta_nominal - 2 * np.pi * valley / drive.z1
-
-
-def contact_lobe(drive: Drive, input_angle: np.ndarray, pin: np.ndarray, direction: int) -> np.ndarray:
-    """Lobe whose flank ring pin ``pin`` touches when the disc turns in ``direction``.
-
-    The pin sits in the valley around its nearest root; the falling flank of the lobe
-    before that root blocks the lag direction (+1), the rising flank of the lobe after
-    it the lead direction (−1) (docs/model.md §2.1 lobe numbering).
-    """
-    valley, _ = nearest_valley(drive, input_angle, pin)
-    return (valley - 1) % drive.z1 if direction > 0 else valley % drive.z1
-
-
-def pair_errors(drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None) -> np.ndarray:
-    """The normal offset ring pin ``k`` meets on lobe ``j``, ``δ_j + r_k`` ``(S, N, z1)`` [mm].
-
-    A ring pin whose radius is ``r_k`` short of nominal touches a lobe exactly where the
-    nominal pin touches that lobe offset inward by ``r_k`` more: the contact is the pin
-    centre on the curve offset by the pin's radius (docs/model.md §2.3). ``profile_error``
-    ``(S, z1)``, ``ring_error`` ``(S, N)`` or None. (The exact solver carries the two as
-    one row per case, :func:`case_errors`.)
-    """
-    profile_error = np.asarray(profile_error, dtype=float)
-    s, n = profile_error.shape[0], drive.ring_pins
-    if ring_error is None:
-        return np.broadcast_to(profile_error[:, None, :], (s, n, drive.z1))
-    return profile_error[:, None, :] + np.asarray(ring_error, dtype=float)[:, :, None]
-
-
-def case_errors(
-    drive: Drive, profile_error: np.ndarray, ring_error: np.ndarray | None = None, placement: Placement | None = None
-) -> np.ndarray:
-    """A case's errors as the exact solver carries them, one row per case [mm]: each lobe's
-    profile error, then how much each ring pin's radius falls short (0 for None), ``(S,
-    z1 + N)``; pin ``k`` meets lobe ``j`` at their sum (:func:`pair_errors`). With a ring pin
-    or the eccentric off its place (:class:`Placement`), ``(S, z1 + 3N + 1)``: then each
-    pin's radial and tangential displacement and the eccentricity's error. A row already
-    that wide is returned as it is."""
-    profile_error = np.asarray(profile_error, dtype=float)
-    z1, n = drive.z1, drive.ring_pins
-    if profile_error.shape[-1] in (z1 + n, z1 + 3 * n + 1):
-        if placement is not None or ring_error is not None:
-            raise ValueError("case rows already carry the ring pins' errors and places")
-        return profile_error
-    s = profile_error.shape[0]
-    ring = np.zeros((s, n)) if ring_error is None else ring_error
-    parts = [profile_error, np.asarray(ring, dtype=float)]
-    if placement is not None and placement.ring_moved:
-        parts += [placement.pin_radial, placement.pin_tangential, placement.eccentricity_error[:, None]]
-    return np.concatenate(parts, axis=1)
-
-
-def carries_places(drive: Drive, errors: np.ndarray) -> bool:
-    """Whether case rows (:func:`case_errors`) carry the pins' places and the eccentricity."""
-    return errors.shape[-1] > drive.z1 + drive.ring_pins
-
-
-def _displaced(drive: Drive, errors: np.ndarray) -> np.ndarray:
-    """Which cases ``(S,)`` have a pin off its place or the eccentricity off."""
-    if not carries_places(drive, errors):
-        return np.zeros(errors.shape[0], bool)
-    return np.any(errors[:, drive.z1 + drive.ring_pins :] != 0, axis=1)
-
-
-def centre_distance(drive: Drive, errors: np.ndarray) -> np.ndarray:
-    """The as-built eccentricity of each case ``(S,)`` [mm] (:func:`case_errors`)."""
-    if not carries_places(drive, errors):
-        return np.full(errors.shape[0], drive.eccentricity)
-    return drive.eccentricity + errors[:, drive.z1 + 3 * drive.ring_pins]
-
-
-def _offset_range(drive: Drive, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The least and the largest offset any pin meets on any lobe, per case ``(S,)``."""
-    lobes, ring = errors[:, : drive.z1], errors[:, drive.z1 : drive.z1 + drive.ring_pins]
-    return lobes.min(axis=1) + ring.min(axis=1), lobes.max(axis=1) + ring.max(axis=1)
-
-
-def pin_contact(
-    drive: Drive,
-    input_angle: np.ndarray,
-    pin: np.ndarray,
-    profile_error: np.ndarray,
-    case: np.ndarray,
-    direction: int,
-) -> _Contact:
-    """First contact of ring pin ``pin`` when the disc turns from its nominal angle.
-
-    Parameters
-    ----------
-    drive : Drive
-    input_angle : ndarray
-        Eccentric angle ``φ1`` [rad]; broadcast with ``pin`` and ``case``.
-    pin : ndarray of int
-        Ring-pin index ``k`` (pin at ``2πk/N``).
-    profile_error : ndarray, shape (S, z1) or (S, z1 + N)
-        Inward normal offset of each lobe ``δ_j`` [mm], and each ring pin's radius
-        shortfall (:func:`case_errors`).
-    case : ndarray of int
-        Row of ``profile_error`` for each element.
-    direction : {+1, -1}
-        +1 turns the disc in the lag direction (``φ2 > −φ1/z1``), −1 in the lead.
-
-    Returns
-    -------
-    _Contact
-        ``rotation`` ``λ = φ2 + φ1/z1`` at contact [rad] (``±inf`` where the pin cannot
-        touch, e.g. at a lobe tip), ``rate`` ``dλ/dφ1`` along that contact [-].
-
-    Raises
-    ------
-    SolverError
-        If a contact that exists does not converge.
-    """
-    input_angle, pin, case = np.broadcast_arrays(input_angle, pin, case)
-    if carries_places(drive, profile_error):  # the lobe met follows the pin's own valley
-        shape = input_angle.shape
-        rotation, rate = np.empty(input_angle.size), np.empty(input_angle.size)
-        contact.placed_flanks(
-            float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
-            np.array(input_angle, dtype=float).ravel(), np.array(pin, dtype=np.int64).ravel(),
-            np.array(case, dtype=np.int64).ravel(), np.require(profile_error, float, ["C"]), rotation, rate,
-        )  # fmt: skip
-        return _Contact(rotation.reshape(shape), rate.reshape(shape))
-    lobe = contact_lobe(drive, input_angle, pin, direction)
-    offset = profile_error[case, lobe]
-    if profile_error.shape[1] > drive.z1:  # and the pin's own shortfall
-        offset = offset + profile_error[case, drive.z1 + pin]
-    return flank_contact(drive, input_angle, pin, offset, direction)
-
-
-def flank_contact(
-    drive: Drive, input_angle: np.ndarray, pin: np.ndarray, lobe_error: np.ndarray, direction: int
-) -> _Contact:
-    """:func:`pin_contact` with the profile error of the touched lobe given per element [mm],
-    the pins at their designed places.
-
-    Each element is one compiled contact solve (:func:`montecarlo.model.contact.flank`).
-    """
-    input_angle, pin, delta = np.broadcast_arrays(input_angle, pin, lobe_error)
-    shape = delta.shape
-    rotation, rate = np.empty(delta.size), np.empty(delta.size)
-    contact.flanks(
-        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction),
-        np.require(input_angle, float, ["C", "W"]).ravel(), np.require(pin, np.int64, ["C", "W"]).ravel(),
-        np.require(delta, float, ["C", "W"]).ravel(), rotation, rate,
-    )  # fmt: skip
-    return _Contact(rotation.reshape(shape), rate.reshape(shape))
-
-
-@dataclass(frozen=True)
-class _Envelope:
-    rotation: np.ndarray  # (S, A) first contact over all pins [rad]
-    rate: np.ndarray  # (S, A) its dλ/dφ1
-    pin: np.ndarray  # (S, A) the carrying pin
-
-
-def tooth_envelope(drive: Drive, input_angle: np.ndarray, profile_error: np.ndarray, direction: int) -> _Envelope:
-    """First contact over all ring pins at each input angle.
-
-    Parameters
-    ----------
-    input_angle : ndarray, shape (A,) or (S, A)
-        ``φ1`` [rad].
-    profile_error : ndarray, shape (S, z1) or (S, z1 + N)
-        ``δ_j`` [mm], or with each ring pin's shortfall (:func:`case_errors`).
-    direction : {+1, -1}
-        Lag (driving, the smallest ``λ``) or lead (the largest, ``λ <= 0``).
-    """
-    profile_error = case_errors(drive, profile_error)
-    s = profile_error.shape[0]
-    angles = np.broadcast_to(np.asarray(input_angle, dtype=float), (s, np.shape(input_angle)[-1]))
-    angles = np.require(angles, None, ["C", "W"])
-    rotation = np.empty(angles.shape)
-    rate = np.empty(angles.shape)
-    carrier = np.empty(angles.shape, dtype=np.int64)
-    arguments = (
-        float(drive.z1), float(drive.ring_pins), drive.pin_circle_radius, drive.eccentricity, int(direction), angles,
-        np.require(profile_error, float, ["C", "W"]), rotation, rate, carrier,
-    )  # fmt: skip
-    # A thread start costs more than a few thousand contacts: slices of at least so many cases.
-    in_slices(lambda first, last: contact.envelope(*arguments, first, last), s, _SLICE_CONTACTS // angles.size + 1)
-    if not np.all(np.isfinite(rotation)):
-        raise SolverError("no ring pin touches the disc at some input angle: the profile error is too large")
-    return _Envelope(rotation, rate, carrier)
-
-
-# --------------------------------------------------------------------------- switches
-
-
-@dataclass(frozen=True)
-class _Switches:
-    case: np.ndarray  # (E,)
-    input_angle: np.ndarray  # (E,) [rad]
-    rotation: np.ndarray  # (E,) λ at the switch [rad]
-    rates: np.ndarray  # (E, 2) dλ/dφ1 of the outgoing and the incoming pin
-
-
-def switch_gap(p_rotation: np.ndarray, q_rotation: np.ndarray, direction: int) -> np.ndarray:
-    """Which of two pins carries: negative while ``p`` does, positive once ``q`` does.
-
-    ``direction·(λ_p − λ_q)`` where both contacts exist. A contact that does not exist
-    (NaN, past a lobe tip) cannot carry, so the other pin does: −1 or +1 there; NaN
-    where neither exists.
-    """
-    with np.errstate(invalid="ignore"):
-        gap = direction * (p_rotation - q_rotation)
-    has_p, has_q = np.isfinite(p_rotation), np.isfinite(q_rotation)
-    return np.where(has_p & ~has_q, -1.0, np.where(has_q & ~has_p, 1.0, gap))
-
-
-def _locate_switches(
-    drive: Drive, grid: np.ndarray, envelope: _Envelope, profile_error: np.ndarray, direction: int
-) -> _Switches:
-    """Input angles where the carrying pin changes, solved to ``_ANGLE_TOL``.
-
-    Each grid interval whose end points have different carriers holds a crossing of
-    their ``λ`` curves; it is solved by safeguarded Newton and then checked against
-    every other pin. An interval where a third pin carries in between is subdivided.
-    """
-    grid = np.broadcast_to(grid, envelope.pin.shape)
-    case, a = np.nonzero(envelope.pin[:, :-1] != envelope.pin[:, 1:])
-    lo, hi = grid[case, a], grid[case, a + 1]
-    out_pin, in_pin = envelope.pin[case, a], envelope.pin[case, a + 1]
-    found: list[tuple[np.ndarray, ...]] = []
-    for _ in range(12):
-        if case.size == 0:
-            break
-
-        def fdf(phi: np.ndarray, i: np.ndarray, p=out_pin, q=in_pin, c=case) -> tuple[np.ndarray, np.ndarray]:
-            cp = pin_contact(drive, phi, p[i], profile_error, c[i], direction)
-            cq = pin_contact(drive, phi, q[i], profile_error, c[i], direction)
-            with np.errstate(invalid="ignore"):  # a missing contact's NaN slope means bisection
-                return switch_gap(cp.rotation, cq.rotation, direction), direction * (cp.rate - cq.rate)
-
-        phi, converged = rtsafe(fdf, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
-        if not converged.all():
-            raise SolverError("a carrying-pin switch did not converge")
-        # Either side of the switch the outgoing and the incoming pin must carry. The
-        # switch is a crossing of their λ curves, or a jump where the incoming pin's
-        # contact appears at a lobe tip (a lobe with almost no error): then φ2 jumps,
-        # and the two one-sided ratios are still those of the two pins.
-        side = 8 * _ANGLE_TOL * np.maximum(1.0, np.abs(phi))
-        left, right = np.maximum(phi - side, lo), np.minimum(phi + side, hi)
-        cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
-        cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
-        # Within ~1e-13 rad of a lobe tip a contact's existence is round-off: where the
-        # one-sided contact is missing that close, look a little further from the switch.
-        for factor in (1e2, 1e4, 1e6):
-            missing_p, missing_q = ~np.isfinite(cp.rotation), ~np.isfinite(cq.rotation)
-            if not (missing_p.any() or missing_q.any()):
-                break
-            left = np.where(missing_p, np.maximum(phi - factor * side, lo), left)
-            right = np.where(missing_q, np.minimum(phi + factor * side, hi), right)
-            cp = pin_contact(drive, left, out_pin, profile_error, case, direction)
-            cq = pin_contact(drive, right, in_pin, profile_error, case, direction)
-        pins = np.arange(drive.ring_pins)[None, :]
-        ok = np.ones(case.shape, bool)
-        for where, carrier in ((left, cp), (right, cq)):
-            everyone = pin_contact(drive, where[:, None], pins, profile_error, case[:, None], direction).rotation
-            extreme = everyone.min(-1) if direction > 0 else everyone.max(-1)
-            ok &= np.isfinite(carrier.rotation)
-            # λ of a contact that has just appeared at a lobe tip is round-off to ~1e-12 rad
-            # (the flank's radius is stationary there): a third pin must be lower by more.
-            ok &= direction * (carrier.rotation - extreme) <= 1e-11 + 1e-9 * np.abs(carrier.rotation)
-        peak = np.maximum(cp.rotation, cq.rotation) if direction > 0 else np.minimum(cp.rotation, cq.rotation)
-        found.append((case[ok], phi[ok], peak[ok], np.stack([cp.rate[ok], cq.rate[ok]], -1)))
-        if ok.all():
-            break
-        # A third pin carries inside the interval: split it and look again.
-        bad = ~ok
-        sub = np.linspace(lo[bad], hi[bad], 17, axis=-1)  # (B, 17)
-        bad_case = case[bad]
-        sub_env = tooth_envelope(drive, sub, profile_error[bad_case], direction)
-        b, j = np.nonzero(sub_env.pin[:, :-1] != sub_env.pin[:, 1:])
-        case = bad_case[b]
-        lo, hi = sub[b, j], sub[b, j + 1]
-        out_pin, in_pin = sub_env.pin[b, j], sub_env.pin[b, j + 1]
-    else:
-        raise SolverError("carrying-pin switches could not be separated")
-    if not found:
-        return _Switches(np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty((0, 2)))
-    return _Switches(*(np.concatenate(parts) for parts in zip(*found, strict=True)))
 
 
 def _golden_max(func: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, xtol: float) -> np.ndarray:
@@ -407,108 +62,6 @@ def _golden_max(func: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np
         fc, fd = np.where(left, fnew, fc), np.where(left, fd, fnew)
         best = np.maximum(best, fnew)
     return best
-
-
-# --------------------------------------------------------------------------- output mechanism
-
-
-def _bore_geometry(drive: Drive) -> tuple[np.ndarray, float]:
-    out = drive.output
-    assert out is not None
-    angles = out.bore_angles
-    return out.bolt_circle_diameter / 2 * np.exp(1j * angles), out.bolt_circle_diameter / 2
-
-
-def bore_limits(
-    drive: Drive,
-    input_angle: np.ndarray,
-    disc_angle: np.ndarray,
-    clearance: np.ndarray,
-    side: int,
-    eccentricity: np.ndarray | float | None = None,
-    bores: np.ndarray | None = None,
-    pins: np.ndarray | None = None,
-    strict: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each bore's own limit of the output-flange rotation ``ψ`` [rad], ``(..., N_cs)``.
-
-    Bore ``j`` allows ``|O2 + Rot(φ2) b_j − Rot(ψ) p_j| <= e + Δd_j`` (docs/model.md §5.2), an
-    interval ``m_j ± h_j`` of ``ψ`` in closed form; ``side`` +1 gives its upper end, −1 its
-    lower. ``clearance`` broadcasts against ``(..., N_cs)``; ``eccentricity``, the as-built
-    ``|O2|`` (default ``e``), against ``input_angle`` (the reach ``e + Δd_j`` is the bore's
-    and the pin's, of the designed ``e``); ``bores`` and ``pins``, the bores' centres ``b_j``
-    on the disc and the pins' ``p_j`` on the flange (complex [mm], default both ``r_j`` on the
-    bolt circle), against ``(..., N_cs)``. ``strict``: NaN for a bore that holds its pin at no
-    flange angle (``||A_j| − |p_j|| > e + Δd_j``: parts off their places), else that bore's
-    range closes to its middle. Also returns the bore centres ``A_j`` and the pins' ``p_j``
-    (complex) [mm].
-    """
-    nominal, radius = _bore_geometry(drive)
-    distance = drive.eccentricity if eccentricity is None else np.asarray(eccentricity)
-    centre = (distance * np.exp(1j * input_angle))[..., None]
-    a = centre + np.exp(1j * disc_angle)[..., None] * (nominal if bores is None else bores)  # bore centres
-    reach = drive.eccentricity + clearance
-    if pins is None:
-        pins, length = nominal, radius
-    else:
-        length = np.abs(pins)
-    cos_half = (np.abs(a) ** 2 + length**2 - reach**2) / (2 * np.abs(a) * length)
-    half = np.arccos(np.clip(cos_half, -1.0, 1.0))
-    if strict:
-        half = np.where(cos_half > 1.0 + 1e-12, np.nan, half)
-    middle = np.angle(a * np.conj(pins))
-    return middle + side * half, a, pins
-
-
-@dataclass(frozen=True)
-class _Mechanism:
-    """Each case's output mechanism as built: the bores' whole radial clearance ``(S, N_cs)``
-    [mm], the disc centre's distance from the input axis ``(S,)`` [mm] and, where a bore or
-    a pin is off its place, the bores' centres on the disc and the pins' on the flange
-    (complex, ``(S, N_cs)`` [mm]; None: on the bolt circle as designed)."""
-
-    clearance: np.ndarray
-    eccentricity: np.ndarray
-    bores: np.ndarray | None = None
-    pins: np.ndarray | None = None
-
-    @classmethod
-    def of(cls, drive: Drive, clearance: np.ndarray, delta: np.ndarray, placement: Placement | None) -> _Mechanism:
-        return cls(clearance, centre_distance(drive, delta), *part_centres(drive, placement))
-
-    def __getitem__(self, index: object) -> _Mechanism:
-        def take(values):
-            return None if values is None else values[index]
-
-        return _Mechanism(self.clearance[index], self.eccentricity[index], take(self.bores), take(self.pins))
-
-    def limits(
-        self, drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, side: int, strict: bool = False
-    ) -> np.ndarray:
-        """:func:`bore_limits` of each case at angles ``(S,)`` or ``(S, A)``: ``(S[, A], N_cs)``."""
-        if np.ndim(input_angle) == 2:
-
-            def per(values):
-                return None if values is None else values[:, None, :]
-
-            return bore_limits(drive, input_angle, disc_angle, self.clearance[:, None, :], side,
-                               self.eccentricity[:, None], per(self.bores), per(self.pins), strict)[0]  # fmt: skip
-        return bore_limits(drive, input_angle, disc_angle, self.clearance, side, self.eccentricity, self.bores,
-                           self.pins, strict)[0]  # fmt: skip
-
-
-def _output_range(
-    drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, mechanism: _Mechanism | np.ndarray, side: int
-) -> np.ndarray:
-    """Extreme output-flange rotation ``ψ`` that every bore allows [rad]: the smallest upper
-    limit of :func:`bore_limits` (``side`` +1), or the largest lower one (−1). Shapes:
-    angles ``(S, A)``; the mechanism (:class:`_Mechanism`, or the bores' clearance ``(S, N_cs)``
-    of a drive as designed).
-    """
-    if not isinstance(mechanism, _Mechanism):
-        mechanism = _Mechanism(mechanism, np.full(mechanism.shape[0], drive.eccentricity))
-    limits = mechanism.limits(drive, input_angle, disc_angle, side)
-    return limits.min(-1) if side > 0 else limits.max(-1)
 
 
 # --------------------------------------------------------------------------- the solve
@@ -633,7 +186,7 @@ def solve(
     if placement is not None and placement.cases != s:
         raise ValueError(f"placement has {placement.cases} cases, profile_error {s}")
     delta = case_errors(drive, lobes, ring, placement)
-    least, largest = _offset_range(drive, delta)
+    least, largest = offset_range(drive, delta)
     if np.any(least < 0):
         raise ValueError("a ring pin oversize by more than its lobe's profile error stands into the disc")
     moved = np.abs(delta[:, z1 + n :]).max(axis=1, initial=0.0)
@@ -652,7 +205,7 @@ def solve(
 
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
-    if _displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
+    if displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
         _check_ring_room(drive, delta)
         room = lag.rotation - tooth_envelope(drive, cycle_grid, delta, -1).rotation
         if np.any(room.min(axis=1) < -ROOM):
@@ -661,7 +214,7 @@ def solve(
                 "the ring pins' places and the eccentricity leave the disc no room: a pin stands into it "
                 "(more profile modification, or smaller displacements)",
             )
-    switches = _locate_switches(drive, cycle_grid, lag, delta, +1)
+    switches = locate_switches(drive, cycle_grid, lag, delta, +1)
     deviation = fluctuation_of(lag.rate, z1).max(axis=1)
     if switches.case.size:
         at_switch = fluctuation_of(switches.rates, z1).max(axis=1)
@@ -682,10 +235,10 @@ def solve(
         clearance = clearance + drive.designed_bore_clearance
         if np.any(clearance < 0):
             raise ValueError("a bore tighter than its pin's orbit (d_cs + 2e) cannot let the pin turn")
-        mechanism = _Mechanism.of(drive, clearance, delta, placement)
+        mechanism = Mechanism.of(drive, clearance, delta, placement)
         # Table 13's convention starts from the designed zero (disc and flange at 0); parts
         # off their places have none: NaN.
-        moved = _displaced(drive, delta) | (mechanism.bores is not None)
+        moved = displaced(drive, delta) | (mechanism.bores is not None)
         phi0 = np.full(s, np.nan)
         dphi = np.full(s, np.nan)
         if not moved.all():
@@ -745,13 +298,13 @@ def solve_or_nan(
     return {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
 
 
-def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) -> _Envelope:
+def _at_angle(drive: Drive, phi: np.ndarray, delta: np.ndarray, direction: int) -> Envelope:
     """Envelope at one angle per case, ``phi`` (S,)."""
     env = tooth_envelope(drive, phi[:, None], delta, direction)
-    return _Envelope(env.rotation[:, 0], env.rate[:, 0], env.pin[:, 0])
+    return Envelope(env.rotation[:, 0], env.rate[:, 0], env.pin[:, 0])
 
 
-def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: _Envelope, delta: np.ndarray, periodic: bool) -> np.ndarray:
+def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: Envelope, delta: np.ndarray, periodic: bool) -> np.ndarray:
     """Smallest lag over the cycle: the grid minimum refined by golden section."""
     lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1), periodic)
     # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
@@ -786,16 +339,16 @@ def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:
         return env.rotation - phi / z1, env.rate - 1.0 / z1
 
     lo = np.zeros(delta.shape[0])
-    largest = _offset_range(drive, delta)[1]
+    largest = offset_range(drive, delta)[1]
     hi = _expand(fdf, lo, 2 * largest / drive.eccentricity + 1e-9, positive=False)
-    phi0, converged = rtsafe(fdf, lo, hi, 0.5 * hi, _ANGLE_TOL)
+    phi0, converged = rtsafe(fdf, lo, hi, 0.5 * hi, ANGLE_TOL)
     if not converged.all():
         raise SolverError("phase A (φ0) did not converge")
     # Without profile error a tooth touches at once (λ = 0 up to round-off).
-    return np.where((largest == 0) & ~_displaced(drive, delta), 0.0, phi0)
+    return np.where((largest == 0) & ~displaced(drive, delta), 0.0, phi0)
 
 
-def _phase_b(drive: Drive, delta: np.ndarray, mechanism: _Mechanism, phi0: np.ndarray) -> np.ndarray:
+def _phase_b(drive: Drive, delta: np.ndarray, mechanism: Mechanism, phi0: np.ndarray) -> np.ndarray:
     """Input angle of the first driving-pin contact, output held, disc driven [rad].
 
     Root of ``max_j |O2 + Rot(φ2) b_j − p_j| − (e + Δd_j)`` (the seed's eq. 2; ``b_j`` the
@@ -803,7 +356,7 @@ def _phase_b(drive: Drive, delta: np.ndarray, mechanism: _Mechanism, phi0: np.nd
     already at ``φ0`` (no clearance, or one taken up by the parts' places) drives at once.
     """
     z1, e = drive.z1, drive.eccentricity
-    nominal, radius = _bore_geometry(drive)
+    nominal, radius = bore_geometry(drive)
     built, clearance = mechanism.eccentricity, mechanism.clearance
 
     def fdf(phi: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -821,7 +374,7 @@ def _phase_b(drive: Drive, delta: np.ndarray, mechanism: _Mechanism, phi0: np.nd
         distance = np.abs(gap)
         g = distance - e - clearance[i]
         j = g.argmax(axis=1)[:, None]
-        dg = _dot(gap, dgap) / distance
+        dg = dot(gap, dgap) / distance
         return np.take_along_axis(g, j, 1)[:, 0], np.take_along_axis(dg, j, 1)[:, 0]
 
     everything = np.arange(phi0.size)
@@ -838,7 +391,7 @@ def _phase_b(drive: Drive, delta: np.ndarray, mechanism: _Mechanism, phi0: np.nd
             return fdf(x, rest[i])
 
         hi = _expand(part, lo, lo + step, positive=True)
-        root, converged = rtsafe(part, lo, hi, 0.5 * (lo + hi), _ANGLE_TOL)
+        root, converged = rtsafe(part, lo, hi, 0.5 * (lo + hi), ANGLE_TOL)
         if not converged.all():
             raise SolverError("phase B (Δφ) did not converge")
         phi[rest] = root
@@ -916,7 +469,7 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
 
 
 def _lost_motion_uniform(
-    drive: Drive, delta: np.ndarray, mechanism: _Mechanism, lag_cycle: _Envelope, cycle_grid: np.ndarray
+    drive: Drive, delta: np.ndarray, mechanism: Mechanism, lag_cycle: Envelope, cycle_grid: np.ndarray
 ) -> np.ndarray:
     """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle."""
     n = drive.ring_pins
@@ -929,7 +482,7 @@ def _lost_motion_uniform(
 def _lost_motion(
     drive: Drive,
     delta: np.ndarray,
-    mechanism: _Mechanism,
+    mechanism: Mechanism,
     turn: np.ndarray,
     lag: np.ndarray,
     lead: np.ndarray,
@@ -945,7 +498,7 @@ def _lost_motion(
     """
     z1 = drive.z1
     nominal = -turn / z1
-    moved = _displaced(drive, delta) | (mechanism.bores is not None)
+    moved = displaced(drive, delta) | (mechanism.bores is not None)
     upper = mechanism.limits(drive, turn, nominal + lag, +1, moved.any())  # (S, A, N_cs)
     lower = mechanism.limits(drive, turn, nominal + lead, -1, moved.any())
     top, bottom = upper.min(-1), lower.max(-1)
@@ -975,7 +528,7 @@ def _lost_motion(
         lag_at = tooth_envelope(drive, phi, delta[which], +1).rotation
         lead_at = tooth_envelope(drive, phi, delta[which], -1).rotation
         nominal = -phi / z1
-        return _output_range(drive, phi, nominal + lag_at, mechanism[which], +1) - _output_range(
+        return output_range(drive, phi, nominal + lag_at, mechanism[which], +1) - output_range(
             drive, phi, nominal + lead_at, mechanism[which], -1
         )
 

@@ -43,8 +43,10 @@ from scipy.special import lambertw
 from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
+from .envelope import pair_errors
 from .geometry import Drive
-from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, bore_limits, pair_errors
+from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD
+from .mechanism import bore_limits
 from .places import Placement, part_centres
 
 LAWS = ("hertz", "linear")
@@ -251,7 +253,7 @@ def ring_contacts(
     (negative concave; bounded by the pin circle radius where the profile is nearly
     flat, its body's size then bounding the approach). ``delta`` is each lobe's profile
     error ``(z1,)`` or the offset each pin meets on each lobe ``(N, z1)`` [mm]
-    (:func:`montecarlo.model.kinematics.pair_errors`: a ring pin short of its radius
+    (:func:`montecarlo.model.envelope.pair_errors`: a ring pin short of its radius
     touches as a nominal pin on a lobe offset that much more; its contact law takes the
     radii of that offset and the nominal pin, a few micrometres on millimetres of
     curvature being a part in 10³ of a logarithm's argument). ``place``: each pin's radial
