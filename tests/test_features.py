@@ -336,6 +336,11 @@ def test_parts_that_stand_into_each_other_are_refused_and_parts_that_fit_are_not
     with pytest.raises(AssemblyError, match="output pins no room") as refused:
         solve(drive, profile, bores, placement=Placement.of(drive, 1, eccentricity_error=1e-5))
     assert refused.value.parts == "bores"
+    # The loaded reference refuses a pin below the roots too (its grid, four angles a pitch,
+    # can miss a bore's narrow jam: it leaves that to the rigid solver, as evaluate does).
+    load = Load(rated_torque_nm=300.0, face_width_mm=10.0)
+    with pytest.raises(AssemblyError, match="roots"):
+        solve_loaded(drive, profile, bores, load, placement=Placement.of(drive, 1, eccentricity_error=0.004))
     # Bores and pins 1 µm and 50 µm out alike fit, without an offset and without clearance.
     for rho in (0.001, 0.05):
         placement = Placement.of(drive, 1, bore_radial=rho, output_pin_radial=rho)

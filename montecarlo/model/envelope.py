@@ -33,7 +33,7 @@ from ..numerics.roots import rtsafe
 from ..numerics.threads import in_slices
 from . import contact
 from .geometry import Drive
-from .places import Placement
+from .places import AssemblyError, Placement
 
 ANGLE_TOL = 1e-14  # [rad] input angle of switches, φ0 and Δφ
 _SLICE_CONTACTS = 100_000  # contacts worth a thread of their own
@@ -383,3 +383,19 @@ def locate_switches(
     if not found:
         return Switches(np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty((0, 2)))
     return Switches(*(np.concatenate(parts) for parts in zip(*found, strict=True)))
+
+
+def check_ring_room(drive: Drive, delta: np.ndarray) -> None:
+    """Refuse a pin that comes nearer the disc's centre than the valley roots: at its
+    closest (the eccentric pointing at it) it sits at a root, which no flank's contact
+    sees (the pin is below both flanks). Every pin meets every valley in a few turns."""
+    z1, n = drive.z1, drive.ring_pins
+    radial, tangential = delta[:, z1 + n : z1 + 2 * n], delta[:, z1 + 2 * n : z1 + 3 * n]
+    closest = np.hypot(drive.pin_circle_radius + radial, tangential) - centre_distance(drive, delta)[:, None]
+    root = drive.pin_circle_radius - drive.eccentricity - delta[:, :z1].min(axis=1)[:, None] - delta[:, z1 : z1 + n]
+    if np.any(closest < root - 1e-12):
+        raise AssemblyError(
+            "ring",
+            "a ring pin comes nearer the disc's centre than its valleys' roots: it stands into the disc "
+            "(an eccentric longer, or a pin further in, than the profile modification allows)",
+        )

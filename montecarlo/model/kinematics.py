@@ -26,6 +26,7 @@ from .envelope import (
     carries_places,
     case_errors,
     centre_distance,
+    check_ring_room,
     displaced,
     dot,
     locate_switches,
@@ -34,12 +35,10 @@ from .envelope import (
 )
 from .geometry import Drive
 from .mechanism import Mechanism, bore_geometry, output_range
-from .places import AssemblyError, Placement, as_cases
+from .places import ROOM, AssemblyError, Placement, as_cases
 
 ARCSEC_PER_RAD = 648000.0 / np.pi
 ARCMIN_PER_RAD = 10800.0 / np.pi
-
-ROOM = 1e-9  # [rad] a disc's or a flange's range may close by this much (round-off of contacts near a root)
 
 
 def _golden_max(func: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, xtol: float) -> np.ndarray:
@@ -206,7 +205,7 @@ def solve(
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
     if displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
-        _check_ring_room(drive, delta)
+        check_ring_room(drive, delta)
         room = lag.rotation - tooth_envelope(drive, cycle_grid, delta, -1).rotation
         if np.any(room.min(axis=1) < -ROOM):
             raise AssemblyError(
@@ -309,22 +308,6 @@ def _refine_min_lag(drive: Drive, grid: np.ndarray, lag: Envelope, delta: np.nda
     lo, hi = _bracket(np.broadcast_to(grid, lag.rotation.shape), lag.rotation.argmin(axis=1), periodic)
     # A smooth minimum: a bracket of 1e-7 rad leaves an error of order 1e-14 rad.
     return -_golden_max(lambda phi: -tooth_envelope(drive, phi, delta, +1).rotation, lo, hi, 1e-7)
-
-
-def _check_ring_room(drive: Drive, delta: np.ndarray) -> None:
-    """Refuse a pin that comes nearer the disc's centre than the valley roots: at its
-    closest (the eccentric pointing at it) it sits at a root, which no flank's contact
-    sees (the pin is below both flanks). Every pin meets every valley in a few turns."""
-    z1, n = drive.z1, drive.ring_pins
-    radial, tangential = delta[:, z1 + n : z1 + 2 * n], delta[:, z1 + 2 * n : z1 + 3 * n]
-    closest = np.hypot(drive.pin_circle_radius + radial, tangential) - centre_distance(drive, delta)[:, None]
-    root = drive.pin_circle_radius - drive.eccentricity - delta[:, :z1].min(axis=1)[:, None] - delta[:, z1 : z1 + n]
-    if np.any(closest < root - 1e-12):
-        raise AssemblyError(
-            "ring",
-            "a ring pin comes nearer the disc's centre than its valleys' roots: it stands into the disc "
-            "(an eccentric longer, or a pin further in, than the profile modification allows)",
-        )
 
 
 def _phase_a(drive: Drive, delta: np.ndarray) -> np.ndarray:

@@ -43,11 +43,11 @@ from scipy.special import lambertw
 from ..errors import InputError
 from ..numerics.roots import rtsafe
 from . import contact
-from .envelope import pair_errors
+from .envelope import case_errors, check_ring_room, pair_errors
 from .geometry import Drive
 from .kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD
 from .mechanism import bore_limits
-from .places import Placement, part_centres
+from .places import ROOM, AssemblyError, Placement, part_centres
 
 LAWS = ("hertz", "linear")
 _NEVER = 1e3  # [rad] the gap of a contact that cannot close
@@ -289,7 +289,8 @@ def _bore_side(
     the flange (docs/model.md §5.2), its gap beyond the first, its lever arm; ``places``:
     the as-built eccentricity and the bores' and pins' centres (:func:`bore_limits`)."""
     out = drive.output
-    own, a, bores = bore_limits(drive, angles, disc, clearance, direction, *places)  # each bore's contact angle
+    strict = any(place is not None for place in places)
+    own, a, bores = bore_limits(drive, angles, disc, clearance, direction, *places, strict)  # each bore's contact angle
     first = own.min(axis=1) if direction > 0 else own.max(axis=1)
     pin = np.exp(1j * own) * bores  # pin centres there
     d = a - pin
@@ -366,6 +367,8 @@ def twist(
         centres = part_centres(drive, placement)
         places = (drive.eccentricity + placement.eccentricity_error[0], *(None if c is None else c[0] for c in centres))
     bores = _bore_side(drive, angles, disc, clearance, direction, places)
+    if np.isnan(bores.gap).any():  # a bore that holds its pin at no flange angle
+        raise AssemblyError("bores", "the parts' places leave an output pin no room in its bore at some input angle")
     turn, _ = _balance(load, bores, t)
     return bores.first + direction * turn, forces
 
@@ -402,7 +405,10 @@ def solve_loaded(
     ``profile_error`` ``(S, z1)``, ``bore_error`` ``(S, N_cs)`` (beyond the designed
     clearance), ``ring_error`` ``(S, N)`` [mm] and ``placement``, as
     :func:`montecarlo.model.kinematics.solve` takes them. The turn is sampled at
-    ``angles_per_pitch`` input angles per ring-pin pitch.
+    ``angles_per_pitch`` input angles per ring-pin pitch. Parts off their places that stand
+    into each other are refused where this grid sees it (a pin below the valley roots, a
+    bore that holds its pin at none of its angles, plays that cross); the rigid solver's
+    finer checks are the caller's (``montecarlo evaluate`` solves the rigid figures first).
     """
     lobes = np.atleast_2d(np.asarray(profile_error, dtype=float))
     s = lobes.shape[0]
@@ -417,8 +423,13 @@ def solve_loaded(
     for i in range(s):
         c = clearance[i] if bores else None
         place = None if placement is None else placement[i : i + 1]
+        if place is not None and place.ring_moved:  # as the rigid solver refuses them
+            check_ring_room(drive, case_errors(drive, lobes[i : i + 1], None if ring_error is None else
+                                               np.atleast_2d(ring_error)[i : i + 1], place))  # fmt: skip
         plus, _ = twist(drive, load, angles, delta[i], c, test, place)
         minus, _ = twist(drive, load, angles, delta[i], c, -test, place)
+        if place is not None and np.any(plus - minus < -ROOM):
+            raise AssemblyError("ring", "the parts' places leave the drive no room at some input angle")
         half, _ = twist(drive, load, angles, delta[i], c, rated / 2, place)
         full, forces = twist(drive, load, angles, delta[i], c, rated, place)
         out["loaded_lost_motion_arcmin"][i] = (plus - minus).max() * ARCMIN_PER_RAD
@@ -450,7 +461,7 @@ def solve_loaded_or_nan(
             one = solve_loaded(drive, delta[i : i + 1], None if bore_error is None else bore_error[i : i + 1], load,
                                angles_per_pitch, None if ring_error is None else ring_error[i : i + 1],
                                None if placement is None else placement[i : i + 1])  # fmt: skip
-        except (LoadError, RuntimeError):
+        except (LoadError, RuntimeError, AssemblyError):
             continue
         for name in FIGURES:
             out[name][i] = one[name][0]

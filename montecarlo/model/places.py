@@ -16,6 +16,8 @@ import numpy as np
 
 from .geometry import Drive
 
+ROOM = 1e-9  # [rad] a disc's or a flange's range may close by this much (round-off of contacts near a root)
+
 
 class AssemblyError(ValueError):
     """Parts off their places (:class:`Placement`) that stand into each other: a ring pin
