@@ -161,31 +161,42 @@ def test_a_study_with_pin_fits_draws_them_beside_the_same_profile_and_bores(tmp_
         np.testing.assert_allclose(after[name].to_numpy()[:3], getattr(exact, name), rtol=1e-6, err_msg=name)
 
 
-def test_evaluate_takes_pin_columns_as_the_offsets_they_are(tmp_path):
+def _evaluate(tmp_path, head, rows, target="out.csv"):
+    """``montecarlo evaluate`` of a table with ``head`` and ``rows`` (lines, without their
+    newline), as a user runs it: the finished process and the output's rows (or None)."""
     import csv
     import subprocess
     import sys
 
+    source, out = tmp_path / "cases.csv", tmp_path / target
+    source.write_text(head + "".join(row + "\n" for row in rows), encoding="utf-8")
+    done = subprocess.run([sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(out)],
+                          capture_output=True, text=True)  # fmt: skip
+    if not out.exists():
+        return done, None
+    with out.open(encoding="utf-8") as f:
+        return done, list(csv.DictReader(f))
+
+
+def _refused(tmp_path, head, row, column):
+    """A bad row: one line naming ``column``, exit code 2, nothing written."""
+    done, out = _evaluate(tmp_path, head, [row], "x.csv")
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert f"column {column}" in done.stderr and out is None
+
+
+def test_evaluate_takes_pin_columns_as_the_offsets_they_are(tmp_path):
     head = "z1,module_mm,addendum_factor,pin_factor,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,"
     head += "bore_diameter_mm,profile_error_mm,ring_pin_error_mm,bore_error_mm,output_pin_error_mm\n"
     drive = "43,3,0.25,1,8,20,80,22.25,"
     rows = ["0.009,,0.005,", "0.004,0.005,0.002,0.003", "-0.001,0.010,-0.001,0.006"]  # the same offsets three ways
-    source, target = tmp_path / "cases.csv", tmp_path / "out.csv"
-    source.write_text(head + "".join(drive + row + "\n" for row in rows), encoding="utf-8")
-    done = subprocess.run([sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(target)],
-                          capture_output=True, text=True)  # fmt: skip
+    done, out = _evaluate(tmp_path, head, [drive + row for row in rows])
     assert done.returncode == 0, done.stderr
-    with target.open(encoding="utf-8") as f:
-        out = list(csv.DictReader(f))
     for name in ("fluctuation_percent", "lost_motion_arcmin", "dphi_rad"):
         assert len({row[name] for row in out}) == 1, name
     for bad, column in (("0,,0,1e9", "output_pin_error_mm"), ("0.001,-0.002,,", "ring_pin_error_mm"),
                         ("0.001,,0.001,-0.002", "output_pin_error_mm")):  # fmt: skip
-        source.write_text(head + drive + bad + "\n", encoding="utf-8")
-        command = [sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(tmp_path / "x.csv")]
-        done = subprocess.run(command, capture_output=True, text=True)
-        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
-        assert f"column {column}" in done.stderr and not (tmp_path / "x.csv").exists()
+        _refused(tmp_path, head, drive + bad, column)
 
 
 # --------------------------------------------------------------------------- pins' places, eccentricity
@@ -422,23 +433,15 @@ def test_the_output_range_with_bores_and_pins_off_their_places_is_what_every_bor
 
 
 def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_path):
-    import csv
-    import subprocess
-    import sys
-
     drive = table1_drive(43)
     head = "z1,module_mm,addendum_factor,pin_factor,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,"
     head += "bore_diameter_mm,profile_error_mm,pin_circle_error_mm,eccentricity_error_mm,bore_circle_error_mm,"
     head += "bolt_circle_error_mm,rated_torque_nm,face_width_mm\n"
     cells = "43,3,0.25,1,8,20,80,22.25,"
     rows = ["0,0.0003,,,,,", "0.003,,-0.001,,,,", "0.003,,,0.02,0.02,,", "0.003,0.001,-0.0005,0.0002,,300,10"]
-    source, target = tmp_path / "cases.csv", tmp_path / "out.csv"
-    source.write_text(head + "".join(cells + row + "\n" for row in rows), encoding="utf-8")
-    done = subprocess.run([sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(target)],
-                          capture_output=True, text=True)  # fmt: skip
+    done, out = _evaluate(tmp_path, head, [cells + row for row in rows])
     assert done.returncode == 0, done.stderr
-    with target.open(encoding="utf-8") as f:
-        out = [{k: float(v) for k, v in row.items() if v} for row in csv.DictReader(f)]
+    out = [{k: float(v) for k, v in row.items() if v} for row in out]
     assert out[0]["lost_motion_arcmin"] == pytest.approx(_first_order_play(drive, 0.0, radial=0.0003), rel=5e-5)
     assert out[1]["lost_motion_arcmin"] == pytest.approx(_first_order_play(drive, 0.003, shift=-0.001), rel=1e-3)
     # Bores and pins 20 µm out alike: the drive with a bolt circle 40 µm larger.
@@ -455,11 +458,7 @@ def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_
                         ("0.003,-0.004,,0.01,0.01,,", "pin_circle_error_mm"),  # the disc's room, not the bores
                         ("0.1,-0.1,,,,,", "pin_circle_error_mm"),  # pins touching the whole valley
                         ("0.5,,,,0.1,,", "profile_error_mm")):  # fmt: skip
-        source.write_text(head + cells + bad + "\n", encoding="utf-8")
-        command = [sys.executable, "-m", "montecarlo", "evaluate", str(source), "-o", str(tmp_path / "x.csv")]
-        done = subprocess.run(command, capture_output=True, text=True)
-        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
-        assert f"column {column}" in done.stderr and not (tmp_path / "x.csv").exists()
+        _refused(tmp_path, head, cells + bad, column)
 
 
 def test_the_loaded_drive_takes_the_places():
