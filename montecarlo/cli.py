@@ -79,9 +79,8 @@ input columns (one row per drive; units in the names):
   bolt_circle_error_mm       and of the output pins' circle on the flange [mm], default 0
                              (docs/model.md §2.4: the disc's profile stays the designed one;
                              a pin circle smaller, or an eccentric longer, needs profile
-                             modification, bores and pins apart need bore clearance; rows
-                             with these columns are solved one at a time, about 0.5 s a row;
-                             phi0_rad and dphi_rad are empty on them)
+                             modification, bores and pins apart need bore clearance;
+                             phi0_rad and dphi_rad are empty on rows with places)
   rated_torque_nm, face_width_mm
                              the load [N·m, mm] (docs/model.md §8); with them, optionally
   test_torque_nm             [N·m], default 3 % of rated

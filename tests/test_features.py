@@ -461,6 +461,21 @@ def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_
         _refused(tmp_path, head, cells + bad, column)
 
 
+def test_evaluate_solves_rows_with_places_together_and_names_the_row_at_fault(tmp_path):
+    head = "z1,module_mm,addendum_factor,pin_factor,output_pins,output_pin_diameter_mm,bolt_circle_diameter_mm,"
+    head += "bore_diameter_mm,profile_error_mm,bore_error_mm,pin_circle_error_mm,eccentricity_error_mm\n"
+    cells = "43,3,0.25,1,8,20,80,22.25,"
+    rows = ["0.004,0.002,0.001,", "0.004,0.002,,-0.001", "0.005,,,", "0.003,0.001,0.0005,-0.0005"]
+    rows = [cells + row for row in rows]
+    done, together = _evaluate(tmp_path, head, rows)
+    assert done.returncode == 0, done.stderr
+    for row, result in zip(rows, together, strict=True):  # as each row alone
+        done, alone = _evaluate(tmp_path, head, [row], "alone.csv")
+        assert alone[0] == result
+    done, out = _evaluate(tmp_path, head, [*rows[:2], cells + "0.003,,-0.004,", *rows[2:]], "x.csv")
+    assert done.returncode == 2 and ":4: column pin_circle_error_mm" in done.stderr and out is None
+
+
 def test_the_loaded_drive_takes_the_places():
     # As the test torque falls the loaded lost motion tends to the rigid one, places and all;
     # and a pin circle larger by 3 µm frees the loaded drive as it frees the rigid one.

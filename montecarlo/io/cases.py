@@ -240,52 +240,75 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
 
 
 def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | None = None) -> list[dict[str, float]]:
-    """Solve every case, grouped by drive so each group is one vectorised solve.
+    """Solve every case, grouped by drive so each group is one vectorised solve (the
+    parts' places too, case by case); where a group cannot be solved, its rows alone, so
+    that the refusal names its row.
 
     Returns one dict of :data:`RESULTS` per case, in input order (NaN where a row has
     no output mechanism).
     """
     groups: dict[Drive, list[int]] = {}
     for index, case in enumerate(cases):
-        if not case.places:
-            groups.setdefault(case.drive, []).append(index)
+        groups.setdefault(case.drive, []).append(index)
     results: list[dict[str, float]] = [{} for _ in cases]
     for drive, members in groups.items():
-        solution = solve(
-            drive,
-            np.array([cases[i].profile_error for i in members]),
-            np.array([cases[i].bore_error for i in members]),
-            angles_per_pitch=angles_per_pitch,
-        )
+        try:
+            solution = _solve_rows(drive, [cases[i] for i in members], angles_per_pitch)
+        except (AssemblyError, SolverError):
+            if not any(cases[i].places for i in members):
+                raise
+            for i in members:  # the first row at fault, in file order
+                try:
+                    _solve_rows(drive, [cases[i]], angles_per_pitch)
+                except (AssemblyError, SolverError) as error:
+                    raise _refusal(path, cases[i], error) from None
+            raise
         for position, index in enumerate(members):
             results[index] = {name: float(getattr(solution, name)[position]) for name in RESULTS}
     for index, case in enumerate(cases):
+        if case.load is None:
+            continue
         bores = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
         profile = np.full((1, case.drive.z1), case.profile_error)
-        placement = case.placement()
-        where = f"{path or 'cases'}:{case.line}"
-        try:
-            if case.places:  # one at a time: a refusal names its row
-                solution = solve(case.drive, profile, bores, placement=placement, angles_per_pitch=angles_per_pitch)
-                results[index] = {name: float(getattr(solution, name)[0]) for name in RESULTS}
-            if case.load is not None:  # the reference solver, one case at a time
-                figures = solve_loaded(case.drive, profile, bores, case.load, placement=placement)
-                results[index] |= {name: float(figures[name][0]) for name in LOADED}
+        try:  # the reference solver, one case at a time
+            figures = solve_loaded(case.drive, profile, bores, case.load, placement=case.placement())
         except LoadError as error:
-            raise CaseError(f"{where}: column {error.field}: {error.message}") from None
-        except AssemblyError as error:  # named by the largest of the places that can cause it
-            given = [place for place in case.places if place[0] in PARTS[error.parts]] or list(case.places)
-            column = max(given, key=lambda place: abs(place[1]))[0]
-            raise CaseError(f"{where}: column {column}: {error}") from None
-        except SolverError as error:
-            if not case.places:
-                raise
-            column = max(case.places, key=lambda place: abs(place[1]))[0]
-            raise CaseError(
-                f"{where}: column {column}: the exact solver could not solve this row ({error}); parts that touch "
-                "along a whole valley (a displacement equal to the profile modification) do that: change it a little"
-            ) from None
+            raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
+        except (AssemblyError, SolverError) as error:
+            raise _refusal(path, case, error) from None
+        results[index] |= {name: float(figures[name][0]) for name in LOADED}
     return results
+
+
+def _solve_rows(drive: Drive, rows: Sequence[Case], angles_per_pitch: int):
+    """The exact solve of rows of one drive, each with its own places."""
+    given = {column for row in rows for column, _ in row.places}
+    values = {PLACES[column]: np.array([dict(row.places).get(column, 0.0) for row in rows]) for column in given}
+    placement = Placement.of(drive, len(rows), **values)
+    return solve(
+        drive,
+        np.array([row.profile_error for row in rows]),
+        np.array([row.bore_error for row in rows]),
+        placement=placement,
+        angles_per_pitch=angles_per_pitch,
+    )
+
+
+def _refusal(path: Path | None, case: Case, error: Exception) -> CaseError:
+    """A row's parts that stand into each other, or that the solver cannot solve, as one
+    line naming the largest of the place columns that can cause it."""
+    where = f"{path or 'cases'}:{case.line}"
+    if not case.places:
+        raise error
+    if isinstance(error, AssemblyError):
+        given = [place for place in case.places if place[0] in PARTS[error.parts]] or list(case.places)
+        column = max(given, key=lambda place: abs(place[1]))[0]
+        return CaseError(f"{where}: column {column}: {error}")
+    column = max(case.places, key=lambda place: abs(place[1]))[0]
+    return CaseError(
+        f"{where}: column {column}: the exact solver could not solve this row ({error}); parts that touch along a "
+        "whole valley (a displacement equal to the profile modification) do that: change it a little"
+    )
 
 
 def _format(value: float) -> str:
