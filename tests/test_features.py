@@ -457,7 +457,7 @@ def test_evaluate_takes_the_places_and_refuses_a_pin_standing_into_the_disc(tmp_
                         ("0.003,0.002,0.0005,,,,", "eccentricity_error_mm"),  # the bores' room, not the pin circle
                         ("0.003,-0.004,,0.01,0.01,,", "pin_circle_error_mm"),  # the disc's room, not the bores
                         ("0.1,-0.1,,,,,", "pin_circle_error_mm"),  # pins touching the whole valley
-                        ("0.5,,,,0.1,,", "profile_error_mm")):  # fmt: skip
+                        ("0.5,0.1,,,,,", "profile_error_mm")):  # fmt: skip
         _refused(tmp_path, head, cells + bad, column)
 
 
@@ -474,6 +474,14 @@ def test_evaluate_solves_rows_with_places_together_and_names_the_row_at_fault(tm
         assert alone[0] == result
     done, out = _evaluate(tmp_path, head, [*rows[:2], cells + "0.003,,-0.004,", *rows[2:]], "x.csv")
     assert done.returncode == 2 and ":4: column pin_circle_error_mm" in done.stderr and out is None
+    # The first row at fault in the file, whatever drive it has; a row's φ0 and Δφ are its own.
+    other = "43,2,0.25,1,8,14,50,15.5,"
+    bad = [rows[0], other + "0.002,,-0.003,", rows[1], cells + "0.003,,-0.004,"]
+    done, out = _evaluate(tmp_path, head, bad, "x.csv")
+    assert done.returncode == 2 and ":3: column pin_circle_error_mm" in done.stderr and out is None
+    done, mixed = _evaluate(tmp_path, head, [cells + "0.004,0.002,,", cells + "0.004,0.002,0.001,"], "mixed.csv")
+    done, alone = _evaluate(tmp_path, head, [cells + "0.004,0.002,,"], "alone.csv")
+    assert mixed[0] == alone[0] and mixed[0]["dphi_rad"] and not mixed[1]["dphi_rad"]
 
 
 def test_the_loaded_drive_takes_the_places():

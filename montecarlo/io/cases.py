@@ -179,7 +179,7 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
     for column, field in PLACES.items():
         if column not in given:
             continue
-        if field != "pin_radial" and field != "eccentricity" and output is None:
+        if field not in ("pin_radial", "eccentricity_error") and output is None:
             raise CaseError(f"{path}:{line}: column {column}: the row has no output mechanism ({', '.join(MECHANISM)})")
         value = _number(path, line, column, given[column])
         if abs(value) >= drive.eccentricity / 2:
@@ -188,8 +188,9 @@ def parse_case(path: Path, line: int, row: dict[str, str]) -> Case:
                 f"{drive.eccentricity:g} mm (the model needs less than half of it)"
             )
         places.append((column, value))
-    if places:  # every displacement counts against the small-error model, with the profile's
-        column, value = max(places, key=lambda place: abs(place[1]))
+    ring_side = [place for place in places if place[0] in PARTS["ring"]]
+    if ring_side:  # the ring pins' and the eccentric's displacements count with the profile's
+        column, value = max(ring_side, key=lambda place: abs(place[1]))
         if profile_error + abs(value) >= max_profile_error(drive):
             named = "profile_error_mm" if profile_error >= abs(value) else column
             raise CaseError(
@@ -240,43 +241,50 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
 
 
 def evaluate(cases: Sequence[Case], angles_per_pitch: int = 48, path: Path | None = None) -> list[dict[str, float]]:
-    """Solve every case, grouped by drive so each group is one vectorised solve (the
-    parts' places too, case by case); where a group cannot be solved, its rows alone, so
-    that the refusal names its row.
+    """Solve every case, grouped by drive (rows with the parts' places apart, each with
+    its own) so each group is one vectorised solve; where a group cannot be solved, its rows
+    alone, so that the refusal names the first row at fault in the file.
 
     Returns one dict of :data:`RESULTS` per case, in input order (NaN where a row has
     no output mechanism).
     """
-    groups: dict[Drive, list[int]] = {}
+    groups: dict[tuple[Drive, bool], list[int]] = {}
     for index, case in enumerate(cases):
-        groups.setdefault(case.drive, []).append(index)
+        groups.setdefault((case.drive, bool(case.places)), []).append(index)
     results: list[dict[str, float]] = [{} for _ in cases]
-    for drive, members in groups.items():
+    faults: list[tuple[int, CaseError]] = []  # (line, refusal): the first in the file is raised
+    for (drive, placed), members in groups.items():
         try:
             solution = _solve_rows(drive, [cases[i] for i in members], angles_per_pitch)
         except (AssemblyError, SolverError):
-            if not any(cases[i].places for i in members):
+            if not placed:
                 raise
             for i in members:  # the first row at fault, in file order
                 try:
                     _solve_rows(drive, [cases[i]], angles_per_pitch)
                 except (AssemblyError, SolverError) as error:
-                    raise _refusal(path, cases[i], error) from None
-            raise
+                    faults.append((cases[i].line, _refusal(path, cases[i], error)))
+                    break
+            continue
         for position, index in enumerate(members):
             results[index] = {name: float(getattr(solution, name)[position]) for name in RESULTS}
     for index, case in enumerate(cases):
-        if case.load is None:
+        if case.load is None or any(line <= case.line for line, _ in faults):
             continue
         bores = np.array([[case.bore_error] * case.drive.output.output_pins]) if case.drive.output else None
         profile = np.full((1, case.drive.z1), case.profile_error)
         try:  # the reference solver, one case at a time
             figures = solve_loaded(case.drive, profile, bores, case.load, placement=case.placement())
         except LoadError as error:
-            raise CaseError(f"{path or 'cases'}:{case.line}: column {error.field}: {error.message}") from None
+            where = f"{path or 'cases'}:{case.line}"
+            faults.append((case.line, CaseError(f"{where}: column {error.field}: {error.message}")))
+            continue
         except (AssemblyError, SolverError) as error:
-            raise _refusal(path, case, error) from None
+            faults.append((case.line, _refusal(path, case, error)))
+            continue
         results[index] |= {name: float(figures[name][0]) for name in LOADED}
+    if faults:
+        raise min(faults, key=lambda fault: fault[0])[1]
     return results
 
 

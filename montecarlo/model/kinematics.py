@@ -237,7 +237,7 @@ def solve(
         mechanism = Mechanism.of(drive, clearance, delta, placement)
         # Table 13's convention starts from the designed zero (disc and flange at 0); parts
         # off their places have none: NaN.
-        moved = displaced(drive, delta) | (mechanism.bores is not None)
+        moved = displaced(drive, delta) | mechanism.displaced()
         phi0 = np.full(s, np.nan)
         dphi = np.full(s, np.nan)
         if not moved.all():
@@ -361,7 +361,7 @@ def _phase_b(drive: Drive, delta: np.ndarray, mechanism: Mechanism, phi0: np.nda
         return np.take_along_axis(g, j, 1)[:, 0], np.take_along_axis(dg, j, 1)[:, 0]
 
     everything = np.arange(phi0.size)
-    at_once = (clearance.min(axis=1) == 0) & (built == e) & (mechanism.bores is None)
+    at_once = (clearance.min(axis=1) == 0) & (built == e) & ~mechanism.displaced()
     if mechanism.bores is not None or np.any(built != e):
         at_once |= fdf(phi0, everything)[0] >= 0
     phi = phi0.copy()
@@ -481,7 +481,7 @@ def _lost_motion(
     """
     z1 = drive.z1
     nominal = -turn / z1
-    moved = displaced(drive, delta) | (mechanism.bores is not None)
+    moved = displaced(drive, delta) | mechanism.displaced()
     upper = mechanism.limits(drive, turn, nominal + lag, +1, moved.any())  # (S, A, N_cs)
     lower = mechanism.limits(drive, turn, nominal + lead, -1, moved.any())
     top, bottom = upper.min(-1), lower.max(-1)

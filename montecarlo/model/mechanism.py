@@ -76,16 +76,27 @@ class Mechanism:
     eccentricity: np.ndarray
     bores: np.ndarray | None = None
     pins: np.ndarray | None = None
+    moved: np.ndarray | None = None  # (S,) whether a case's bores or pins are off their places
 
     @classmethod
     def of(cls, drive: Drive, clearance: np.ndarray, delta: np.ndarray, placement: Placement | None) -> Mechanism:
-        return cls(clearance, centre_distance(drive, delta), *part_centres(drive, placement))
+        bores, pins = part_centres(drive, placement)
+        moved = None
+        if bores is not None:
+            parts = (placement.bore_radial, placement.bore_tangential, placement.output_pin_radial,
+                     placement.output_pin_tangential)  # fmt: skip
+            moved = np.any(np.concatenate(parts, axis=1) != 0, axis=1)
+        return cls(clearance, centre_distance(drive, delta), bores, pins, moved)
+
+    def displaced(self) -> np.ndarray:
+        """Whether each case's bores or pins are off their places ``(S,)``."""
+        return np.zeros(self.clearance.shape[0], bool) if self.moved is None else self.moved
 
     def __getitem__(self, index: object) -> Mechanism:
-        def take(values):
-            return None if values is None else values[index]
-
-        return Mechanism(self.clearance[index], self.eccentricity[index], take(self.bores), take(self.pins))
+        moved = self.displaced()[index]
+        if not np.any(moved):  # cases whose bores and pins are all in place: as designed
+            return Mechanism(self.clearance[index], self.eccentricity[index])
+        return Mechanism(self.clearance[index], self.eccentricity[index], self.bores[index], self.pins[index], moved)
 
     def limits(
         self, drive: Drive, input_angle: np.ndarray, disc_angle: np.ndarray, side: int, strict: bool = False
