@@ -102,16 +102,11 @@ def flank_at(z1, n, r, e, direction, phi, pin, lobes, shortfall, radial, tangent
     ``shortfall`` the pin's radius shortfall [mm]: the valley the pin sits in, with the disc
     turned by ``turn`` (:func:`ring_turn`), decides the lobe it meets (:func:`placed_valley`).
     Also returns that lobe."""
+    if radial == 0.0 and tangential == 0.0 and centre == e:  # as designed
+        met = lobe(z1, n, direction, phi, pin)
+        return flank(z1, n, r, e, direction, phi, pin, lobes[met] + shortfall, start), met
     px, py = placed(r, n, pin, radial, tangential)
-    designed = radial == 0.0 and tangential == 0.0 and centre == e
-    c, s = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(phi / z1), math.sin(phi / z1)
-    if designed:
-        nominal = 2.0 * math.pi * pin / n + phi / z1
-        lobe = lobe_in(z1, direction, round(nominal * z1 / (2.0 * math.pi)))
-        result = solve(z1, n, r, e, direction, phi, pin, lobes[lobe] + shortfall, start, c, s, px, py, ct, st,
-                       centre, True, nominal)  # fmt: skip
-        return result, lobe
+    c, s, ct, st = math.cos(phi), math.sin(phi), math.cos(phi / z1), math.sin(phi / z1)
     return placed_valley(z1, n, r, e, direction, phi, pin, lobes, shortfall, px, py, centre, start, c, s, ct, st, turn)
 
 
@@ -231,9 +226,7 @@ def lobe(z1, n, direction, phi, pin):
     before that root blocks the lag direction (+1), the rising flank of the lobe after
     it the lead direction (−1) (docs/model.md §2.1 lobe numbering).
     """
-    valley = round((2.0 * math.pi * pin / n + phi / z1) * z1 / (2.0 * math.pi))
-    z = int(z1)
-    return int((valley - 1) % z) if direction > 0 else int(valley % z)
+    return lobe_in(z1, direction, round((2.0 * math.pi * pin / n + phi / z1) * z1 / (2.0 * math.pi)))
 
 
 @njit(cache=True)
@@ -248,12 +241,14 @@ def placed_flanks(z1, n, r, e, direction, phi, pin, case, rows, rotation, rate):
     """:func:`flank_at` over flat arrays ``phi``, ``pin`` and ``case`` (a row of ``rows``,
     :func:`envelope`'s wide layout) into ``rotation``, ``rate``."""
     lobes, pins = int(z1), int(n)
+    turns = np.empty(rows.shape[0])  # each row's ring turn, once
+    for c in range(rows.shape[0]):
+        turns[c] = ring_turn(z1, r, rows[c, lobes + 2 * pins : lobes + 3 * pins])
     for i in range(phi.size):
         row = rows[case[i]]
         k = pin[i]
-        turn = ring_turn(z1, r, row[lobes + 2 * pins : lobes + 3 * pins])
         result, _ = flank_at(z1, n, r, e, direction, phi[i], k, row[:lobes], row[lobes + k], row[lobes + pins + k],
-                             row[lobes + 2 * pins + k], e + row[lobes + 3 * pins], turn)  # fmt: skip
+                             row[lobes + 2 * pins + k], e + row[lobes + 3 * pins], turns[case[i]])  # fmt: skip
         rotation[i], rate[i] = result[0], result[1]
 
 

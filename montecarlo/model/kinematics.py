@@ -204,10 +204,11 @@ def solve(
 
     cycle_grid = grid if uniform else _with_tip_events(drive, grid, delta)
     lag = tooth_envelope(drive, cycle_grid, delta, +1)
+    lead = None  # the cycle's lead envelope, where the room check has it
     if displaced(drive, delta).any():  # a pin or the disc moved into the other: the disc cannot turn
         check_ring_room(drive, delta)
-        room = lag.rotation - tooth_envelope(drive, cycle_grid, delta, -1).rotation
-        if np.any(room.min(axis=1) < -ROOM):
+        lead = tooth_envelope(drive, cycle_grid, delta, -1)
+        if np.any((lag.rotation - lead.rotation).min(axis=1) < -ROOM):
             raise AssemblyError(
                 "ring",
                 "the ring pins' places and the eccentricity leave the disc no room: a pin stands into it "
@@ -224,7 +225,7 @@ def solve(
         np.maximum.at(te_max, switches.case, switches.rotation)
     te_min = _refine_min_lag(drive, cycle_grid, lag, delta, periodic=uniform)
 
-    phi0 = dphi = lost_motion = np.full(s, np.nan)
+    phi0, dphi, lost_motion = np.full(s, np.nan), np.full(s, np.nan), np.full(s, np.nan)
     if drive.output is not None:
         clearance = as_cases(
             0.0 if bore_error is None else bore_error, drive.output.output_pins, "bore_error", s, signed=True
@@ -238,18 +239,21 @@ def solve(
         # Table 13's convention starts from the designed zero (disc and flange at 0); parts
         # off their places have none: NaN.
         moved = displaced(drive, delta) | mechanism.displaced()
-        phi0 = np.full(s, np.nan)
-        dphi = np.full(s, np.nan)
         if not moved.all():
             rest = np.flatnonzero(~moved)
             phi0[rest] = _phase_a(drive, delta[rest])
             dphi[rest] = _phase_b(drive, delta[rest], mechanism[rest], phi0[rest]) - phi0[rest]
         if uniform:
-            lost_motion = _lost_motion_uniform(drive, delta, mechanism, lag, grid)
+            lost_motion = _lost_motion_uniform(drive, delta, mechanism, lag, grid, lead)
         else:
-            turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
-            turn_lag = lag if turns == 1 else tooth_envelope(drive, turn, delta, +1)
-            lead = tooth_envelope(drive, turn, delta, -1)
+            # Over one turn (with one turn the cycle is that turn: its grid and envelopes serve).
+            if turns == 1:
+                turn, turn_lag = cycle_grid, lag
+            else:
+                turn = _with_tip_events(drive, np.linspace(0.0, 2 * np.pi, n * angles_per_pitch + 1), delta)
+                turn_lag, lead = tooth_envelope(drive, turn, delta, +1), None
+            if lead is None:
+                lead = tooth_envelope(drive, turn, delta, -1)
             lost_motion = _lost_motion(drive, delta, mechanism, turn, turn_lag.rotation, lead.rotation, periodic=False)
         lost_motion = lost_motion * ARCMIN_PER_RAD
 
@@ -452,13 +456,20 @@ def _with_tip_events(drive: Drive, grid: np.ndarray, delta: np.ndarray) -> np.nd
 
 
 def _lost_motion_uniform(
-    drive: Drive, delta: np.ndarray, mechanism: Mechanism, lag_cycle: Envelope, cycle_grid: np.ndarray
+    drive: Drive,
+    delta: np.ndarray,
+    mechanism: Mechanism,
+    lag_cycle: Envelope,
+    cycle_grid: np.ndarray,
+    lead_cycle: Envelope | None = None,
 ) -> np.ndarray:
-    """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle."""
+    """Lost motion for a uniform profile error: λ repeats every pitch, so tile the cycle
+    (``lead_cycle``: the cycle's lead envelope, if solved already)."""
     n = drive.ring_pins
     turn = np.linspace(0.0, 2 * np.pi, n * (cycle_grid.size - 1) + 1)
     lag = _tile(lag_cycle.rotation, n)
-    lead = _tile(tooth_envelope(drive, cycle_grid, delta, -1).rotation, n)
+    lead_cycle = tooth_envelope(drive, cycle_grid, delta, -1) if lead_cycle is None else lead_cycle
+    lead = _tile(lead_cycle.rotation, n)
     return _lost_motion(drive, delta, mechanism, np.broadcast_to(turn, lag.shape), lag, lead, periodic=True)
 
 

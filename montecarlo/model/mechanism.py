@@ -81,11 +81,7 @@ class Mechanism:
     @classmethod
     def of(cls, drive: Drive, clearance: np.ndarray, delta: np.ndarray, placement: Placement | None) -> Mechanism:
         bores, pins = part_centres(drive, placement)
-        moved = None
-        if bores is not None:
-            parts = (placement.bore_radial, placement.bore_tangential, placement.output_pin_radial,
-                     placement.output_pin_tangential)  # fmt: skip
-            moved = np.any(np.concatenate(parts, axis=1) != 0, axis=1)
+        moved = None if bores is None else placement.bores_displaced()
         return cls(clearance, centre_distance(drive, delta), bores, pins, moved)
 
     def displaced(self) -> np.ndarray:

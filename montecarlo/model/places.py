@@ -105,11 +105,15 @@ class Placement:
         """Whether a ring pin or the eccentric is off its place."""
         return bool(np.any(self.pin_radial) or np.any(self.pin_tangential) or np.any(self.eccentricity_error))
 
+    def bores_displaced(self) -> np.ndarray:
+        """Whether each case's bores or output pins are off their places ``(S,)``."""
+        parts = (self.bore_radial, self.bore_tangential, self.output_pin_radial, self.output_pin_tangential)
+        return np.any(np.concatenate(parts, axis=1) != 0, axis=1)
+
     @property
     def bores_moved(self) -> bool:
         """Whether a bore or an output pin is off its place."""
-        return bool(np.any(self.bore_radial) or np.any(self.bore_tangential) or np.any(self.output_pin_radial)
-                    or np.any(self.output_pin_tangential))  # fmt: skip
+        return bool(self.bores_displaced().any())
 
 
 PLACES = ("pin_radial", "pin_tangential", "eccentricity_error", "bore_radial", "bore_tangential", "output_pin_radial",
