@@ -667,6 +667,62 @@ def _table1_samples(study, samples: int):
     return np.concatenate([b.profile for b in blocks])[:samples], np.concatenate([b.bore for b in blocks])[:samples]
 
 
+def bench_places(samples: int = 2000, exact_samples: int = 16) -> dict:
+    """The rigid fast path with every part off its place (docs/model.md §2.4, §6.7): the
+    Table 1 drive with 15 µm of designed bore clearance and a 12 µm profile modification (room
+    for the places), IT7/IT7, ring pins in a Ø6 µm position zone, the pin circle js5, e ± 2 µm,
+    bores Ø6 µm, output pins Ø4 µm, the bolt circle js6: samples/s (2 threads and one), a
+    whole engine chunk, and the exact solver's speed and agreement."""
+    import dataclasses
+
+    import numba
+    import numpy as np
+
+    from .mc.audit import relative_difference
+    from .mc.chunks import Chunk, fast_solver, run_chunk, solver_errors
+    from .mc.placing import placement_of
+    from .mc.sampling import BLOCK
+    from .model.kinematics import solve
+
+    base = bench_study(samples)
+    drive = dataclasses.replace(base.drive, output=dataclasses.replace(base.drive.output, bore_diameter=22.28))
+    study = base.replace(drive=drive, profile_modification=0.012, pin_position=0.006, pin_circle_fit="js5",
+                         eccentricity_tolerance=0.002, bore_position=0.006, output_pin_position=0.004,
+                         bolt_circle_fit="js6")  # fmt: skip
+    solver = fast_solver(study)
+    run_chunk(study, solver, Chunk(7, 7, 0, 1, 20))  # every kernel ready
+    frame, info = run_chunk(study, solver, Chunk(7, 7, 0, -(-samples // BLOCK), samples))
+    profile, bore, _ = solver_errors(study, frame)
+    placement = placement_of(study, frame)
+    rates = {}
+    for parallel, count in ((True, samples), (False, min(samples, 500))):
+        solver.parallel = parallel
+        times = []
+        for _ in range(3):
+            start = time.perf_counter()
+            fast = solver.solve(profile[:count], bore[:count], placement=placement[:count])
+            times.append(time.perf_counter() - start)
+        rates[parallel] = count / min(times)
+    solver.parallel = True
+    start = time.perf_counter()
+    run_chunk(study, solver, Chunk(7, 7, 0, -(-samples // BLOCK), samples))
+    chunk_rate = samples / (time.perf_counter() - start)
+    rows = slice(0, exact_samples)
+    start = time.perf_counter()
+    exact = solve(study.drive, profile[rows], bore[rows], placement=placement[rows])
+    exact_rate = exact_samples / (time.perf_counter() - start)
+    largest = {
+        name: float(np.nanmax(relative_difference(frame[name].to_numpy()[rows], getattr(exact, name))))
+        for name in ("fluctuation_percent", "lost_motion_arcmin", "te_pp_arcsec")
+    }
+    return {
+        "samples": samples, "threads": numba.get_num_threads(), "fast_samples_per_s": rates[True],
+        "thread_samples_per_s": rates[False], "chunk_samples_per_s": chunk_rate,
+        "handed_over": int(info["fallback"]), "exact_samples": exact_samples, "exact_samples_per_s": exact_rate,
+        "largest_difference": largest,
+    }  # fmt: skip
+
+
 def _best_rate(solver, profile, bore, parallel: bool, count: int) -> tuple[float, dict]:
     """Samples/s of ``solver`` over the first ``count`` samples, the best of three, and its result."""
     solver.parallel = parallel

@@ -107,7 +107,11 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 empirical_bore (CSV of fractions), sampling (random or sobol);
                 profile_zone (removed, or centred: added or removed); ISO 286 classes:
                 bore_fit ("H{grade}", "G{grade}" or "H7"), output_pin_fit ("g6"),
-                ring_pin_fit ("h5"), pin_distribution (docs/model.md §6.6)
+                ring_pin_fit ("h5"), pin_distribution (docs/model.md §6.6); places
+                (§6.7, not with a [load]): pin_position_mm (ISO 1101 zone's
+                diameter), pin_circle_fit ("js6"), eccentricity_tolerance_mm (e ± t),
+                bore_position_mm, output_pin_position_mm, bolt_circle_fit,
+                place_distribution (uniform or normal)
   [load]        optional, the loaded drive: rated_torque_nm, face_width_mm, test_torque_nm
                 (default 3 % of rated), contact_law (hertz or linear),
                 contact_stiffness_n_per_mm (linear), youngs_modulus_mpa, poisson_ratio
@@ -615,6 +619,18 @@ def _bench(args: argparse.Namespace) -> int:
             f"{row['largest_phi0_rad']:.1e}, Δφ {row['largest_dphi_rad']:.1e}"
         )
 
+    from .bench import bench_places
+
+    places = bench_places()
+    differences = ", ".join(f"{name} {value:.1e}" for name, value in places["largest_difference"].items())
+    print(
+        f"parts off their places (docs/model.md §6.7), Table 1 drive IT7/IT7, every place toleranced: fast path "
+        f"{places['fast_samples_per_s']:,.0f} samples/s on {places['threads']} threads "
+        f"({places['thread_samples_per_s']:,.0f} in one), a whole engine chunk {places['chunk_samples_per_s']:,.0f} "
+        f"samples/s, {places['handed_over']} of {places['samples']:,} handed to the exact solver; exact solver "
+        f"{places['exact_samples_per_s']:.1f} samples/s, largest relative difference on {places['exact_samples']} "
+        f"samples: {differences}"
+    )
     from .bench import bench_loaded
 
     loaded = bench_loaded()

@@ -155,8 +155,9 @@ def test_bore_bounds_only_skip_bores_that_cannot_bind():
     drive, profile, clearance = _table1_samples(64, seed=4)
     pruned = FastSolver(drive, 0.02, bore_limit=0.0105).solve(profile, clearance)
     everything = FastSolver(drive, 0.02, bore_limit=0.001)
-    everything._bores_high = clearance.max() + 1.0  # tables for a range below the samples' clearances
-    everything._bores = everything._bore_tables(0.001)
+    designed = drive.designed_bore_clearance
+    everything._bores_range = (designed, clearance.max() + 1.0)  # tables for a range below the samples' clearances
+    everything._bores = everything._bore_tables(designed, 0.001)
     full = everything.solve(profile, clearance)
     for name in ("lost_motion_arcmin", "phi0_rad", "dphi_rad"):
         np.testing.assert_allclose(pruned[name], full[name], rtol=1e-12, err_msg=name)

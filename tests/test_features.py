@@ -499,3 +499,182 @@ def test_the_loaded_drive_takes_the_places():
     plain = solve_loaded(drive, profile, bore, small, 16)["loaded_lost_motion_arcmin"][0]
     assert rigid * (1 - 1e-3) < loaded <= rigid * (1 + 1e-6)
     assert loaded - plain > 0.1
+
+
+def _placed_cases(drive, cases, seed, pins=0.001, bores=0.001):
+    """Profile errors with room for the places (no pin nearer the disc's centre than its
+    valleys' roots), clearances with room for the bores' and a placement of every part."""
+    rng = np.random.default_rng(seed)
+    profile = rng.uniform(0.002, 0.012, (cases, drive.z1))
+    n = drive.ring_pins
+    places = {
+        "pin_radial": rng.uniform(-pins, pins, (cases, n)), "pin_tangential": rng.uniform(-pins, pins, (cases, n)),
+        "eccentricity_error": rng.uniform(-pins / 2, pins / 2, cases),
+    }  # fmt: skip
+    bore = None
+    if drive.output is not None:
+        m = drive.output.output_pins
+        bore = rng.uniform(0.005, 0.008, (cases, m))
+        for name in ("bore_radial", "bore_tangential", "output_pin_radial", "output_pin_tangential"):
+            places[name] = rng.uniform(-bores, bores, (cases, m))
+    return profile, bore, Placement.of(drive, cases, **places)
+
+
+@pytest.mark.parametrize(
+    ("drive", "which"),
+    [
+        (Drive.from_module(9, 1.0, 0.3, 1.0), "all"),  # small z1, no output mechanism
+        (table1_drive(43), "all"),
+        (table1_drive(43), "ring"),  # every pin and the eccentric: each pin's contact exact
+        (table1_drive(43), "bores"),  # the ring's contacts from the tables, the bores exact
+        (Drive.from_module(117, 1.0, 0.3, 1.0), "all"),  # large z1
+    ],
+)
+def test_the_fast_path_takes_the_places_as_the_exact_solver_does(drive, which):
+    # On the exact solver's grid of the same spacing the two agree as they do without places
+    # (1e-6, the ring pins' test): the fast path's contacts of parts off their places are the
+    # exact solver's own; what differs is the pruning (bounded by how far each part moved), the
+    # switches and the peak searches.
+    profile, bore, placement = _placed_cases(drive, 5, seed=drive.z1 + len(which))
+    if which == "ring":
+        placement = Placement.of(drive, 5, pin_radial=placement.pin_radial, pin_tangential=placement.pin_tangential,
+                                 eccentricity_error=placement.eccentricity_error)  # fmt: skip
+    elif which == "bores":
+        placement = Placement.of(
+            drive, 5, bore_radial=placement.bore_radial, output_pin_radial=placement.output_pin_radial,
+            output_pin_tangential=placement.output_pin_tangential,
+        )  # fmt: skip
+    fast = FastSolver(drive, 0.012, bore_limit=0.008, place_limit=0.002, bore_place_limit=0.003)
+    result = fast.solve(profile, bore, placement=placement, fallback=False)
+    exact = solve(drive, profile, bore, placement=placement, angles_per_pitch=fast.angles_per_pitch)
+    assert not result["exact"].any()  # the fast path's own answers
+    names = ["fluctuation_percent", "te_pp_arcsec"] + (["lost_motion_arcmin"] if bore is not None else [])
+    for name in names:
+        np.testing.assert_allclose(result[name], getattr(exact, name), rtol=1e-6, err_msg=name)
+    assert np.isnan(result["dphi_rad"]).all() and np.isnan(exact.dphi_rad).all()
+    # Without the places the figures differ (the test can fail).
+    plain = fast.solve(profile, bore, fallback=False)
+    assert not np.allclose(plain[names[-1]], result[names[-1]], rtol=1e-4)
+
+
+def test_the_fast_path_with_every_part_in_place_is_the_designed_drive_bit_for_bit():
+    drive = table1_drive(43)
+    profile, bore, ring = _errors(drive, 6, seed=4)
+    fast = FastSolver(drive, 0.02, bore_limit=0.008, place_limit=0.002, bore_place_limit=0.002)
+    plain = FastSolver(drive, 0.02, bore_limit=0.008).solve(profile, bore, ring_error=ring)
+    for placement in (None, _in_place(drive, 6)):
+        placed = fast.solve(profile, bore, ring_error=ring, placement=placement)
+        for name in plain:
+            np.testing.assert_array_equal(placed[name], plain[name], err_msg=name)
+
+
+def test_the_fast_path_hands_parts_that_jam_to_the_exact_solver_and_refuses_places_beyond_its_tables():
+    drive = table1_drive(43)
+    profile, bore, placement = _placed_cases(drive, 3, seed=8)
+    bore[1] = 0.0  # no clearance: an output pin off its place jams in its bore
+    fast = FastSolver(drive, 0.012, bore_limit=0.008, place_limit=0.002, bore_place_limit=0.003)
+    result = fast.solve(profile, bore, placement=placement)
+    assert result["exact"][1] and np.isnan(result["lost_motion_arcmin"][1])  # no figure: it fails every limit
+    assert np.isfinite(result["lost_motion_arcmin"][[0, 2]]).all() and not result["exact"][[0, 2]].any()
+    with pytest.raises(ValueError, match="place_limit"):
+        FastSolver(drive, 0.012, place_limit=0.001).solve(profile, placement=placement)
+
+
+PLACED = """
+profile_modification_mm = 0.008
+
+[tolerances]
+profile_grades = [6]
+bore_grades = [7]
+distribution = "uniform"
+tooth_to_tooth = 0.3
+pin_position_mm = 0.006
+pin_circle_fit = "js5"
+eccentricity_tolerance_mm = 0.001
+bore_position_mm = 0.004
+output_pin_position_mm = 0.004
+bolt_circle_fit = "js5"
+"""
+
+
+def _placed_study(tmp_path, changes=(), name="placed.toml"):
+    """The small test drive with every part's place toleranced (room made for them: a
+    profile modification, and bores 20 µm wider than pin and eccentric need); ``changes``:
+    ``(old, new)`` replacements in its text."""
+    from montecarlo.io.study import load_study
+    from studies import SMALL, write_study
+
+    head, _, rest = SMALL.partition("[tolerances]")
+    limits = rest[rest.index("[limits]") :]
+    text = head.replace("bore_diameter_mm = 9.4", "bore_diameter_mm = 9.44") + PLACED + "\n" + limits
+    for old, new in changes:
+        assert old in text
+        text = text.replace(old, new)
+    return load_study(write_study(tmp_path, text, name))
+
+
+def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zones(tmp_path):
+    from montecarlo.analysis.contributions import sobol_contributions
+    from montecarlo.mc.chunks import Chunk, fast_solver, run_chunk, solver_errors
+    from montecarlo.mc.placing import placement_of
+
+    placed = _placed_study(tmp_path)
+    plain = placed.replace(pin_position=0.0, pin_circle_fit=None, eccentricity_tolerance=0.0, bore_position=0.0,
+                           output_pin_position=0.0, bolt_circle_fit=None)  # fmt: skip
+    chunk = Chunk(6, 7, 0, 1, 300)
+    before, _ = run_chunk(plain, fast_solver(plain), chunk)
+    after, info = run_chunk(placed, fast_solver(placed), chunk)
+    for name in ("profile_error_mm", "bore_error_mm"):  # the places come from a stream of their own
+        np.testing.assert_array_equal(np.stack(before[name]), np.stack(after[name]), err_msg=name)
+    assert "pin_radial_mm" not in before and info["fallback"] == 0
+    # Each part inside its zone: a position zone's disc, a circle's class (js5 at 51 and 30 mm:
+    # ±6.5 and ±4.5 µm on the diameter), the eccentric's ±1 µm.
+    for radial, tangential, zone in (("pin_radial_mm", "pin_tangential_mm", 0.006),
+                                     ("bore_radial_mm", "bore_tangential_mm", 0.004),
+                                     ("output_pin_radial_mm", "output_pin_tangential_mm", 0.004)):  # fmt: skip
+        distance = np.hypot(np.stack(after[radial]), np.stack(after[tangential]))
+        assert distance.max() <= zone / 2
+        # Uniform over the zone's area: the mean square distance is half the zone's radius
+        # squared, within four standard errors.
+        square = distance.ravel() ** 2 / (zone / 2) ** 2
+        assert abs(square.mean() - 0.5) < 4 * square.std() / np.sqrt(square.size)
+    circle, bolt, shift = (after[name].to_numpy() for name in ("pin_circle_error_mm", "bolt_circle_error_mm",
+                                                                "eccentricity_error_mm"))  # fmt: skip
+    assert np.abs(circle).max() <= 0.00325 and np.abs(bolt).max() <= 0.00225 and np.abs(shift).max() <= 0.001
+    assert circle.std() > 0 and bolt.std() > 0 and shift.std() > 0
+    # The figures are the exact solver's of each sample's parts where they sit.
+    rows = after.iloc[:4]
+    profile, bore, ring = solver_errors(placed, rows)
+    exact = solve(placed.drive, profile, bore, ring_error=ring, placement=placement_of(placed, rows))
+    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin"):
+        np.testing.assert_allclose(rows[name].to_numpy(), getattr(exact, name), rtol=1e-6, err_msg=name)
+    assert after["dphi_rad"].isna().all()  # the seed's convention needs every part in place
+    assert not np.allclose(after["lost_motion_arcmin"], before["lost_motion_arcmin"], rtol=1e-3)
+    # Each place is a feature of the contributions.
+    sobol = sobol_contributions(placed, 6, 7, fast_solver(placed), base=32)
+    assert {"ring-pin places", "eccentric", "bore places", "output-pin places"} <= set(sobol["groups"])
+    assert sobol["metrics"]["lost_motion_arcmin"]["output-pin places"]["total"] > 0
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        # A pin 3 µm in, the pin circle 3.25 µm and the eccentric 1 µm: 7.25 µm, beyond 5 µm.
+        ("profile_modification_mm = 0.008", "profile_modification_mm = 0.005",
+         "tolerances.pin_position_mm: a ring pin can come 7.25 µm nearer the disc's centre"),
+        ("bore_diameter_mm = 9.44", "bore_diameter_mm = 9.40",
+         "tolerances.bore_position_mm: bores, output pins and the eccentric can sit 7.25 µm off"),
+        ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "worst"',
+         "tolerances.place_distribution: must be uniform or normal"),
+        ("pin_position_mm = 0.006", "pin_position_mm = -0.001", "tolerances.pin_position_mm: must not be negative"),
+        ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "x"', "tolerances.bolt_circle_fit: "),
+        ("[limits]", "[load]\nrated_torque_nm = 20.0\nface_width_mm = 5.0\n\n[limits]",
+         "tolerances.pin_position_mm: parts off their places are not in the loaded drive's fast path yet"),
+    ],
+)  # fmt: skip
+def test_a_study_with_places_it_has_no_room_for_is_refused(tmp_path, old, new, message):
+    from montecarlo.errors import StudyError
+
+    with pytest.raises(StudyError) as caught:
+        _placed_study(tmp_path, [(old, new)], "x.toml")
+    assert message in str(caught.value) and len(str(caught.value).splitlines()) == 1

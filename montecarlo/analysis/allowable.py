@@ -187,7 +187,8 @@ def allowable_for_yield(
     from ..fast.solver import FastSolver
     from ..mc.audit import relative_difference
     from ..mc.chunks import error_columns
-    from ..mc.sampling import block_generator, draw_block, draw_pins, pin_generator
+    from ..mc.placing import draw_places, placement_of
+    from ..mc.sampling import block_generator, draw_block, draw_pins, pin_generator, place_generator
     from ..mc.yields import passes
 
     drive = study.drive
@@ -219,6 +220,11 @@ def allowable_for_yield(
         study.ring_pin_range if "ring_pin_error_mm" in wanted else None,
         study.output_pin_range if "output_pin_error_mm" in wanted else None, study.pin_distribution,
     )  # fmt: skip
+    # Parts off their places, likewise drawn once (held as the zones widen).
+    placement = None
+    if study.places_toleranced:
+        placement = placement_of(study, draw_places(place_generator(study.seed, 1, 1, 10**8), samples, study))
+    limits_of_places = {"place_limit": study.place_limit, "bore_place_limit": study.bore_place_limit}
     ring_top = study.ring_pin_range[1] if pins.ring is not None else 0.0
     pin_clearance = pins.output if pins.output is not None else 0.0
     bore_grade_of = fixed if feature == "profile" else study.bore_grades[0]
@@ -244,7 +250,7 @@ def allowable_for_yield(
     if feature == "bore":
         fixed_zone = profile_zone(drive, fixed)
         top = 4 * max(z for g in range(5, 12) if (z := zone_of(g)) is not None)
-        solver = FastSolver(drive, study.profile_modification + fixed_zone + ring_top)
+        solver = FastSolver(drive, study.profile_modification + fixed_zone + ring_top, **limits_of_places)
     else:
         fixed_zone = bore_zone(drive, fixed) if bores else 0.0
         # Per-tooth errors seldom allow a wider zone than a few times the uniform worst case.
@@ -252,14 +258,14 @@ def allowable_for_yield(
         top = min((max_profile_error(drive) - study.profile_modification) * 0.9, 3 * uniform)
         if study.profile_centred:  # no wider than the designed modification leaves room for
             top = min(top, 2 * (study.profile_modification + min(study.ring_pin_range[0], 0.0)))
-        solver = FastSolver(drive, study.profile_modification + top + ring_top)
+        solver = FastSolver(drive, study.profile_modification + top + ring_top, **limits_of_places)
 
     @functools.cache  # the grade checks and the exact check revisit widths the bisection saw
     def metrics(width: float) -> dict:
         pz, bz = (fixed_zone, width) if feature == "bore" else (width, fixed_zone)
         profile = floor_of(pz) + pz * unit.profile
         clipped = np.minimum(profile, solver.profile_limit - ring_top)
-        return solver.solve(clipped, clearance_of(bz), ring_error=ring_of())
+        return solver.solve(clipped, clearance_of(bz), ring_error=ring_of(), placement=placement)
 
     evaluated = 0
     # The rigid limits only: the allowable tolerance answers the paper's question (a loaded
@@ -310,7 +316,7 @@ def allowable_for_yield(
         fast = metrics(grade_zone)
         exact = solve(
             drive, floor_of(pz) + pz * unit.profile[rows], clearance_of(bz, rows),
-            ring_error=ring_of(rows),
+            ring_error=ring_of(rows), placement=None if placement is None else placement[rows],
         )  # fmt: skip
         gaps = {}
         for name in ("fluctuation_percent", "lost_motion_arcmin"):

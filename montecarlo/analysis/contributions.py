@@ -20,6 +20,7 @@ import pandas as pd
 import statsmodels.formula.api as smf
 from statsmodels.stats.anova import anova_lm
 
+from ..mc.placing import GROUPS, layout, placement_of, places_from_uniform
 from ..mc.yields import limits_of, passes
 
 
@@ -53,6 +54,8 @@ def contributions(samples: pd.DataFrame, metric: str) -> dict | None:
 
 SOBOL_BASE = 1024  # base samples of the Sobol' design: BASE × (groups + 2) evaluations
 SOBOL_GROUPS = ("common profile part", "tooth-to-tooth part", "bores", "ring pins", "output pins")
+"""The feature groups of the Sobol' indices; a study with parts off their places adds theirs
+(:data:`montecarlo.mc.placing.GROUPS`)."""
 FLUCTUATION_CAP = 2.0  # fluctuation above this many times its limit enters the variance at it (∞ included)
 
 
@@ -66,7 +69,8 @@ def sobol_contributions(
 
     The inputs are the uniform variates the run's sampling maps into each zone (one for
     the part common to the disc, one per tooth, one per bore, one per toleranced ring pin
-    and output pin), mapped the same way, so the
+    and output pin, and those of the parts' places, :func:`montecarlo.mc.placing.layout`),
+    mapped the same way, so the
     figures are those of the run's distribution. Each figure's variance: fluctuation
     (∞ taken as :data:`FLUCTUATION_CAP`), lost motion, and whether a drive fails a limit
     (the variance of a yield). None where nothing varies.
@@ -81,6 +85,9 @@ def sobol_contributions(
     outputs = bores if study.output_pin_fit is not None else 0
     groups = [SOBOL_GROUPS[0], *[SOBOL_GROUPS[1]] * z1, *[SOBOL_GROUPS[2]] * bores, *[SOBOL_GROUPS[3]] * rings,
               *[SOBOL_GROUPS[4]] * outputs]  # fmt: skip
+    pins_end = len(groups)
+    for column, count in layout(study):
+        groups += [GROUPS[column]] * count
     problem = {"num_vars": len(groups), "names": [f"u{i}" for i in range(len(groups))],
                "bounds": [[0.0, 1.0]] * len(groups), "groups": groups}  # fmt: skip
     u = sample.sample(problem, base, calc_second_order=False, seed=study.seed)
@@ -101,8 +108,9 @@ def sobol_contributions(
         ring = low + (high - low) * study.pin_distribution.quantile(u[:, first : first + rings])
     if outputs:
         low, high = study.output_pin_range
-        bore = bore + low + (high - low) * study.pin_distribution.quantile(u[:, first + rings :])
-    result = solver.solve(np.minimum(profile, solver.profile_limit), bore, ring_error=ring)
+        bore = bore + low + (high - low) * study.pin_distribution.quantile(u[:, first + rings : pins_end])
+    placement = placement_of(study, places_from_uniform(study, u[:, pins_end:])) if pins_end < len(groups) else None
+    result = solver.solve(np.minimum(profile, solver.profile_limit), bore, ring_error=ring, placement=placement)
     cap = FLUCTUATION_CAP * study.limits.fluctuation_percent
     figures = {"fluctuation_percent": np.minimum(np.nan_to_num(result["fluctuation_percent"], nan=np.inf), cap)}
     if bores:

@@ -13,12 +13,15 @@ import pandas as pd
 from ..model.kinematics import solve
 
 
-def ratio_curves(study, worst_profile_error: Sequence[float], cell: dict, ring_error=None) -> pd.DataFrame:
+def ratio_curves(
+    study, worst_profile_error: Sequence[float], cell: dict, ring_error=None, placement=None
+) -> pd.DataFrame:
     """Transmission ratio and error over one input turn, by the exact solver (the paper's Fig. 2).
 
     Two curves for one combination: its worst Monte Carlo sample (largest fluctuation,
-    with its ring pins' ``ring_error`` if the study tolerances them) and the uniform worst
-    case (every tooth at the zone limit, every ring pin at its thinnest; one pitch repeated).
+    with its ring pins' ``ring_error`` and its parts' ``placement`` if the study tolerances
+    them) and the uniform worst case (every tooth at the zone limit, every ring pin at its
+    thinnest, every part in place; one pitch repeated).
     """
     from ..model.kinematics import ARCSEC_PER_RAD
 
@@ -26,7 +29,7 @@ def ratio_curves(study, worst_profile_error: Sequence[float], cell: dict, ring_e
     pg, bg = cell["profile_grade"], cell["bore_grade"]
     curves = []
     ring = None if ring_error is None else np.asarray(ring_error, float)[None, :]
-    sample = solve(drive, np.asarray(worst_profile_error, float)[None, :], ring_error=ring)
+    sample = solve(drive, np.asarray(worst_profile_error, float)[None, :], ring_error=ring, placement=placement)
     curves.append(("worst sample", np.atleast_2d(sample.input_angle)[0], sample.ratio[0], sample.transmission_error[0]))
     delta = study.profile_floor(pg) + study.zones(pg, bg)[0] + study.ring_pin_range[1]
     uniform = solve(drive, delta)

@@ -54,6 +54,7 @@ from ..model import contact
 from ..numerics import roots
 
 LEVELS = 64  # profile-error (and clearance) levels of the block bounds
+UNBOUNDED = LEVELS + 1  # the bounds' last level: no bound (−∞ from below, +∞ from above)
 BLOCK_STEPS = 16  # grid steps per block
 MAX_SWITCHES = 256  # per sample and direction (the Table 1 drive has about 6)
 HIDDEN_PINS = 2  # pins carrying strictly inside one grid interval, per interval and direction
@@ -68,6 +69,7 @@ MARGIN = 2e-4  # relative slack of the block bounds (the fits' own accuracy is 1
 TURN = 2.0 * math.pi  # every figure is over one input turn, [0, 2π] (the grid reaches half a step beyond)
 _GOLDEN_TOL = 1e-7  # [rad] input angle of a lost-motion peak
 _KINK_TOL = 1e-13  # [rad] input angle of a kink where the binding bore changes (sides as steep as a square root)
+_RATE_STEP = 1e-6  # [rad] central difference of a placed pin's exact rate (the tables' own, solver._RATE_STEP)
 
 # A contact's row in the packed table: x = sqrt(ALPHA + BETA δ), the polynomials are in
 # v = (x − LOW)·SCALE, then ring pin, lobe, trusted flag and the three polynomials'
@@ -82,6 +84,20 @@ STATUS = {NO_CARRIER: "no carrier", UNTRUSTED: "untrusted carrier", JUMP: "switc
           HIDDEN: "nested carriers", OVERFLOW: "too many switches"}  # fmt: skip
 
 
+# The sample a kernel works on (``delta`` below), one array: row k < N ring pin k, the
+# offset it meets on each lobe (its first z1 columns), then its places; rows N .. N + N_cs − 1
+# the bores' and output pins' places; the last row the sample's own numbers, with the
+# drive's that the helpers reading it need. A pin or bore with a place bound of 0 is as
+# designed and goes through the tables; the others through exact contacts.
+# After a pin's z1 offsets: its centre as placed (x, y) [mm], the bound |w| on how far it sits
+# off its place relative to the disc's centre [mm], and per direction its last exact contact
+# (θ, dθ/dφ1 and φ1, a start for the next).
+PIN_X, PIN_Y, PLACE_BOUND, LAST_THETA, LAST_SLOPE, LAST_ANGLE = range(6)  # then the lead's three
+TRAILING = 9  # columns after a pin's offsets
+BORE_RADIAL, BORE_TANGENTIAL, PIN_RADIAL, PIN_TANGENTIAL, BORE_BOUND, BORE_COS, BORE_SIN = range(7)  # a bore's row
+CENTRE, RING_TURN, STEP, Z1, PINS, RADIUS, ECCENTRICITY, BOLT_RADIUS = range(8)  # the last row
+
+
 class Tables(NamedTuple):
     """A drive's tabulated contacts, both directions stacked (index 0 lag, 1 lead)."""
 
@@ -89,7 +105,9 @@ class Tables(NamedTuple):
     slot_of: np.ndarray  # (2, A, N): slot of each ring pin, −1 where it cannot carry
     entities: np.ndarray  # (2, B, E, 2 + steps + 1): pin, lobe, slot at each point of the block or −1
     entity_count: np.ndarray  # (2, B)
-    bounds: np.ndarray  # (2, B, E, LEVELS + 1, 2): μ over the block above [0] for δ >= level, below [1] for δ <= level
+    bounds: (
+        np.ndarray
+    )  # (2, B, E, LEVELS + 2, 2): μ over the block above [0] for δ >= level, below [1] for δ <= level; UNBOUNDED
     grid: np.ndarray  # (spacing, count, blocks, steps, limit)
     geometry: np.ndarray  # (z1, N, R, e, ε = e / bolt radius, bolt radius)
     bore_angles: np.ndarray  # (2, N_cs): cos and sin of each bore's angle in the disc frame
@@ -133,6 +151,66 @@ def _three(contacts, d, a, k, delta):
 
 
 @njit(cache=True)
+def _moved(delta, pin):
+    """Whether ring pin ``pin`` is off its place relative to the disc's centre (its own place
+    or the eccentric's): then its contacts are exact, not tabulated."""
+    return delta[pin, delta.shape[1] - TRAILING + PLACE_BOUND] > 0.0
+
+
+@njit(cache=True)
+def _placed_contact(delta, d, phi, pin, start):
+    """The exact contact of ring pin ``pin`` off its place at ``phi``, as ``μ``
+    (:func:`montecarlo.model.contact.placed_valley`, the exact solver's): ``μ``, ``dμ/dφ1``,
+    exists, the curve parameter ``θ`` and the lobe it meets."""
+    sample = delta[delta.shape[0] - 1]
+    z1, n, r = sample[Z1], sample[PINS], sample[RADIUS]
+    z = int(z1)
+    row = delta[pin]
+    last = delta.shape[1] - TRAILING + LAST_THETA + 3 * d
+    if math.isnan(start) and abs(phi - row[last + 2]) <= 2.0 * sample[STEP]:  # the last contact's, moved on
+        start = row[last] + row[last + 1] * (phi - row[last + 2])
+    places = delta.shape[1] - TRAILING
+    direction = 1 if d == 0 else -1
+    result, lobe = contact.placed_valley(
+        z1, n, r, sample[ECCENTRICITY], direction, phi, pin, row[:z], 0.0, row[places + PIN_X], row[places + PIN_Y],
+        sample[CENTRE], start, math.cos(phi), math.sin(phi), math.cos(phi / z1), math.sin(phi / z1), sample[RING_TURN],
+    )  # fmt: skip
+    if result[2]:
+        row[last], row[last + 1], row[last + 2] = result[3], result[4], phi
+    return direction * result[0], direction * result[1], result[2], result[3], lobe
+
+
+@njit(cache=True)
+def _placed_three(delta, d, a, pin, lobe):
+    """``μ``, ``dμ/dφ1`` and ``d²μ/dφ1²`` (a central difference of the exact rate, as the
+    tables are fitted) of ring pin ``pin`` off its place at grid point ``a``; whether it
+    touches lobe ``lobe`` there, as the tables have it."""
+    h = delta[delta.shape[0] - 1, STEP]
+    phi = (a - 0.5) * h
+    mu, rate, exists, theta, met = _placed_contact(delta, d, phi, pin, np.nan)
+    ahead = _placed_contact(delta, d, phi + _RATE_STEP, pin, theta)
+    behind = _placed_contact(delta, d, phi - _RATE_STEP, pin, theta)
+    curvature = (ahead[1] - behind[1]) / (2.0 * _RATE_STEP)
+    ok = exists and ahead[2] and behind[2] and met == lobe and ahead[4] == lobe and behind[4] == lobe
+    return mu, rate, curvature, ok
+
+
+@njit(cache=True)
+def _tabulated(contacts, d, a, k, offset):
+    """``μ`` of slot ``k`` at grid point ``a`` for ``offset`` from the tables (∞ where the
+    contact does not exist), its ``x`` and ``v``."""
+    square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * offset
+    if square < 0.0:
+        return np.inf, -1.0, 0.0
+    x = math.sqrt(square)
+    v = (x - contacts[d, a, k, LOW]) * contacts[d, a, k, SCALE]
+    mu = contacts[d, a, k, ROTATION]
+    for j in range(1, TERMS):
+        mu = mu * v + contacts[d, a, k, ROTATION + j]
+    return mu, x, v
+
+
+@njit(cache=True)
 def _pin_ends(contacts, slot_of, d, a, pin, delta):
     """Value, rate, rate derivative of ring pin ``pin`` at grid points ``a`` and ``a + 1``; ok."""
     k0 = slot_of[d, a, pin]
@@ -142,6 +220,10 @@ def _pin_ends(contacts, slot_of, d, a, pin, delta):
     lobe = int(contacts[d, a, k0, LOBE])
     if int(contacts[d, a + 1, k1, LOBE]) != lobe:
         return np.inf, 0.0, 0.0, np.inf, 0.0, 0.0, False
+    if _moved(delta, pin):
+        y0, r0, c0, ok0 = _placed_three(delta, d, a, pin, lobe)
+        y1, r1, c1, ok1 = _placed_three(delta, d, a + 1, pin, lobe)
+        return y0, r0, c0, y1, r1, c1, ok0 and ok1
     y0, r0, c0, ok0 = _three(contacts, d, a, k0, delta[pin, lobe])
     y1, r1, c1, ok1 = _three(contacts, d, a + 1, k1, delta[pin, lobe])
     return y0, r0, c0, y1, r1, c1, ok0 and ok1
@@ -228,7 +310,11 @@ def _interpolable(contacts, d, a, k, delta, h, z1):
     beta = contacts[d, a, k, BETA]
     if beta <= 0.0:
         return False
-    square = contacts[d, a, k, ALPHA] + beta * delta[int(contacts[d, a, k, PIN]), int(contacts[d, a, k, LOBE])]
+    pin = int(contacts[d, a, k, PIN])
+    # A pin off its place by up to w meets the designed contact's offset within δ ± w: its
+    # branch point is no nearer than the nearest of those.
+    offset = max(delta[pin, int(contacts[d, a, k, LOBE])] - delta[pin, delta.shape[1] - TRAILING + PLACE_BOUND], 0.0)
+    square = contacts[d, a, k, ALPHA] + beta * offset
     limit = ROOT_STEPS * h / z1
     return square >= limit * limit
 
@@ -276,6 +362,9 @@ def exact_contact(geometry, d, phi, pin, delta, start):
     (:func:`montecarlo.model.contact.flank`, the one the exact solver uses): ``μ``, ``dμ/dφ1``,
     exists, and the contact's curve parameter ``θ`` (a good ``start`` for a nearby input
     angle, or NaN)."""
+    if _moved(delta, pin):
+        mu, rate, exists, theta, _ = _placed_contact(delta, d, phi, pin, start)
+        return mu, rate, exists, theta
     z1, n, r, e = geometry[0], geometry[1], geometry[2], geometry[3]
     direction = 1 if d == 0 else -1
     lobe = contact.lobe(z1, n, direction, phi, pin)
@@ -354,8 +443,19 @@ def _lobe_levels(delta, limit, pairs, levels):
     """The profile-error levels either side of the offset each pin meets on each lobe,
     ``levels`` ``(N, z1, 2)``, for the ``pairs`` the bounds read."""
     inverse = LEVELS / limit
+    bound = delta.shape[1] - TRAILING + PLACE_BOUND
     for i in range(pairs.shape[0]):
         k, j = pairs[i, 0], pairs[i, 1]
+        w = delta[k, bound]
+        if w > 0.0:
+            # A pin off its place by up to w: its signed distance to the disc's pin-centre curve
+            # is within w of the designed pin's, so its μ lies between the designed contact's at
+            # δ − w and at δ + w (μ grows with δ). Beyond the tabulated offsets: no bound
+            # (UNBOUNDED, −∞ below and +∞ above).
+            low, high = (delta[k, j] - w) * inverse, (delta[k, j] + w) * inverse
+            levels[k, j, 0] = int(low) if low >= 0.0 else UNBOUNDED
+            levels[k, j, 1] = math.ceil(high) if high <= LEVELS else UNBOUNDED
+            continue
         level = delta[k, j] * inverse
         lo = min(int(level), LEVELS)
         levels[k, j, 0] = lo
@@ -377,7 +477,8 @@ def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
 @njit(cache=True)
 def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates, first, last):
     """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b`` (its
-    points ``first .. last``: ``FIRST, LAST`` for all); status."""
+    points ``first .. last``: ``FIRST, LAST`` for all); status. ``lower`` and ``candidates``
+    are scratch, of at least one and two entries an entity."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
     count, steps = int(tables.grid[1]), int(tables.grid[3])
     upper = _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
@@ -387,30 +488,68 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             candidates[n] = e
             n += 1
     start = b * steps
+    h = tables.grid[0]
+    bound = delta.shape[1] - TRAILING + PLACE_BOUND
     for i in range(first, (steps if last < 0 else last) + 1):
         a = start + i
         if a >= count:
             break
-        best, best_slot, best_x, best_v = np.inf, -1, -1.0, 0.0
+        best, best_slot, best_x, best_v, best_rate = np.inf, -1, -1.0, 0.0, np.nan
+        moved, ceiling = 0, np.inf
         for c in range(n):
             e = candidates[c]
             k = entities[d, b, e, 2 + i]
             if k < 0:
                 continue
-            offset = delta[entities[d, b, e, 0], entities[d, b, e, 1]]
-            square = contacts[d, a, k, ALPHA] + contacts[d, a, k, BETA] * offset
-            if square < 0.0:
+            pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
+            w = delta[pin, bound]
+            if w > 0.0:
+                # Off its place by up to w: its μ lies between the designed contact's at δ ∓ w
+                # (:func:`_lobe_levels`). Its lower bound kept (in ``lower``, free by now) and
+                # its upper bound taken as a carrier's; the exact contact only if it can carry.
+                low, high = -np.inf, np.inf
+                if contacts[d, a, k, TRUSTED] > 0.0:
+                    if delta[pin, lobe] >= w:
+                        low = _tabulated(contacts, d, a, k, delta[pin, lobe] - w)[0]
+                        low = -np.inf if low == np.inf else low - (1e-15 + MARGIN * abs(low))
+                    high = _tabulated(contacts, d, a, k, delta[pin, lobe] + w)[0]
+                    high += 1e-15 + MARGIN * abs(high)
+                lower[moved], lower[n + moved] = low, 0.5 * (low + high)  # and its middle, the likeliest first
+                candidates[n + moved] = c
+                moved += 1
+                ceiling = min(ceiling, high)
                 continue
-            x = math.sqrt(square)
-            v = (x - contacts[d, a, k, LOW]) * contacts[d, a, k, SCALE]
-            mu = contacts[d, a, k, ROTATION]
-            for j in range(1, TERMS):
-                mu = mu * v + contacts[d, a, k, ROTATION + j]
+            mu, x, v = _tabulated(contacts, d, a, k, delta[pin, lobe])
             if mu < best:
-                best, best_slot, best_x, best_v = mu, k, x, v
+                best, best_slot, best_x, best_v, best_rate = mu, k, x, v, np.nan
+        # The pins off their places that can carry, exactly, the likeliest first: each one's
+        # μ is a ceiling for the rest.
+        ceiling = min(ceiling, best)
+        while moved:
+            m = 0
+            for j in range(1, moved):
+                if lower[n + j] < lower[n + m]:
+                    m = j
+            low, c = lower[m], candidates[n + m]
+            moved -= 1
+            lower[m], lower[n + m], candidates[n + m] = lower[moved], lower[n + moved], candidates[n + moved]
+            if low > ceiling:
+                continue
+            e = candidates[c]
+            k = entities[d, b, e, 2 + i]
+            pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
+            mu, rate, exists, _, met = _placed_contact(delta, d, (a - 0.5) * h, pin, np.nan)
+            if exists and mu < best:  # trusted on the tables' lobe only
+                best, best_slot, best_x, best_v, best_rate = mu, k, 1.0 if met == lobe else 0.0, 0.0, rate
+                ceiling = min(ceiling, best)
         value[a], slot[a], xs[a] = best, best_slot, best_x
         if best_slot < 0:
             return NO_CARRIER
+        if not math.isnan(best_rate):
+            if best_x <= 0.0:
+                return UNTRUSTED
+            rates[a] = best_rate
+            continue
         if contacts[d, a, best_slot, TRUSTED] <= 0.0 or best_x <= 0.0:
             return UNTRUSTED
         rate = contacts[d, a, best_slot, RATE]
@@ -487,7 +626,9 @@ def _switches(tables, d, delta, levels, slot, hidden, first, last, switch_angle,
                 r = entities[d, b, e, 0]
                 if r in (sp, sq):
                     continue
-                ry0, rr0, rc0, ry1, rr1, rc1, rok = _pin_ends(contacts, slot_of, d, a, r, delta)
+                ry0, rr0, rc0, ry1, rr1, rc1, rok = np.inf, 0.0, 0.0, np.inf, 0.0, 0.0, False
+                if not _moved(delta, r):  # (a pin off its place: its exact contact alone)
+                    ry0, rr0, rc0, ry1, rr1, rc1, rok = _pin_ends(contacts, slot_of, d, a, r, delta)
                 rok = rok and _interpolable(contacts, d, a, slot_of[d, a, r], delta, h, z1)
                 rok = rok and _interpolable(contacts, d, a + 1, slot_of[d, a + 1, r], delta, h, z1)
                 if rok:  # its interpolant first: only a near miss needs the exact contact
@@ -553,8 +694,8 @@ def _lag(tables, delta, levels, value, slot, hidden, xs, switch_angle, switch_va
     count, blocks = int(tables.grid[1]), int(tables.grid[2])
     z1 = tables.geometry[0]
     rates = np.empty(count)
-    lower = np.empty(tables.entities.shape[2])
-    candidates = np.empty(tables.entities.shape[2], np.int64)
+    lower = np.empty(2 * tables.entities.shape[2])
+    candidates = np.empty(2 * tables.entities.shape[2], np.int64)
     for b in range(blocks):
         status = _envelope_block(tables, LAG, b, delta, levels, value, slot, xs, rates, lower, candidates, FIRST, LAST)
         if status != OK:
@@ -633,9 +774,44 @@ def half_range(radius, g, reach):
 
 
 @njit(cache=True)
-def _bore_anywhere(geometry, bore_angles, phi, lam, j, reach):
+def _bore_moved(delta, j):
+    """Whether bore ``j`` or its output pin is off its place, or the eccentric."""
+    return delta[int(delta[delta.shape[0] - 1, PINS]) + j, BORE_BOUND] > 0.0
+
+
+@njit(cache=True)
+def _bore_placed(delta, phi, lam, j, reach):
+    """:func:`_bore_anywhere` of bore ``j`` with the bore, its output pin or the eccentric off
+    their places: from the as-built centres, as :func:`montecarlo.model.mechanism.bore_limits`
+    has it (docs/model.md §2.4). The half-width is NaN where the bore holds its pin at no
+    output angle."""
+    sample = delta[delta.shape[0] - 1]
+    z1, radius, centre = sample[Z1], sample[BOLT_RADIUS], sample[CENTRE]
+    row = delta[int(sample[PINS]) + j]
+    c, s = row[BORE_COS], row[BORE_SIN]
+    out, on = radius + row[BORE_RADIAL], row[BORE_TANGENTIAL]
+    bx, by = out * c - on * s, out * s + on * c  # the bore's centre on the disc
+    out, on = radius + row[PIN_RADIAL], row[PIN_TANGENTIAL]
+    px, py = out * c - on * s, out * s + on * c  # its pin's on the flange
+    disc = lam - phi / z1
+    cd, sd = math.cos(disc), math.sin(disc)
+    ax = centre * math.cos(phi) + cd * bx - sd * by  # A_j = O2 + Rot(φ2) b_j
+    ay = centre * math.sin(phi) + sd * bx + cd * by
+    length, pin_length = math.sqrt(ax * ax + ay * ay), math.sqrt(px * px + py * py)
+    gap = length - pin_length
+    share = (reach - gap) * (reach + gap) / (4.0 * length * pin_length)  # sin²(h/2), the law of cosines
+    if 1.0 - 2.0 * share > 1.0 + 1e-12:  # as the exact solver's strict bores
+        return np.nan, np.nan
+    half = 2.0 * math.asin(math.sqrt(min(max(share, 0.0), 1.0)))
+    return math.atan2(ay * px - ax * py, ax * px + ay * py) + phi / z1 - lam, half
+
+
+@njit(cache=True)
+def _bore_anywhere(geometry, bore_angles, phi, lam, j, reach, delta):
     """Centre ``m`` and half-width of bore ``j``'s range of output angle (relative to the
     disc), disc at ``λ`` from nominal, at any input angle, exactly."""
+    if _bore_moved(delta, j):
+        return _bore_placed(delta, phi, lam, j, reach)
     eps, radius = geometry[4], geometry[5]
     w = phi * (1.0 + 1.0 / geometry[0]) - lam
     cw, sw = math.cos(w), math.sin(w)
@@ -671,15 +847,20 @@ def _bore_candidates(bounds, n_bores, b, levels, pruned, plus, minus):
 
 
 @njit(cache=True)
-def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus):
+def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus, delta):
     """Output play at ``phi``: the largest minus the smallest output angle the bores allow,
-    with the disc at its lag and at its lead limit [rad]."""
+    with the disc at its lag and at its lead limit [rad]; NaN where a bore holds its pin at
+    no angle."""
     top, bottom = np.inf, -np.inf
     for i in range(n_plus):
-        m, half = _bore_anywhere(geometry, bore_angles, phi, lag, plus[i], reach[plus[i]])
+        m, half = _bore_anywhere(geometry, bore_angles, phi, lag, plus[i], reach[plus[i]], delta)
+        if math.isnan(half):
+            return np.nan
         top = min(top, m + half)
     for i in range(n_minus):
-        m, half = _bore_anywhere(geometry, bore_angles, phi, lead, minus[i], reach[minus[i]])
+        m, half = _bore_anywhere(geometry, bore_angles, phi, lead, minus[i], reach[minus[i]], delta)
+        if math.isnan(half):
+            return np.nan
         bottom = max(bottom, m - half)
     return (lag + top) - (lead + bottom)
 
@@ -763,7 +944,7 @@ def _envelopes_cached(geometry, cache, base, h, phi, delta):
 @njit(cache=True)
 def _play_cached(geometry, bore_angles, cache, base, h, phi, delta, reach, plus, n_plus, minus, n_minus):
     lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
-    return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+    return _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus, delta)
 
 
 @njit(cache=True)
@@ -772,8 +953,8 @@ def _crossing(geometry, bore_angles, cache, base, h, phi, delta, reach, side, p,
     bore ``q``'s, upper ends (``side`` +1, the disc at its lag limit) or lower (−1)."""
     lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
     lam = lag if side > 0 else lead
-    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
-    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
+    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p], delta)
+    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q], delta)
     return side * (m - m_q) + (half - half_q)
 
 
@@ -815,11 +996,15 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
+def _bore_limit(bore_geometry, radius, reach, values, a, j, side, delta):
     """Bore ``j``'s own limit of the output angle at grid point ``a`` [rad]: its upper end
     with the disc at its lag limit (``side`` +1), its lower end at the lead limit (−1);
-    each bore's range to second order in the disc's small rotation."""
+    each bore's range to second order in the disc's small rotation (exact for a bore off
+    its place)."""
     lam = values[0, a] if side > 0 else -values[1, a]
+    if _bore_moved(delta, j):
+        m, half = _bore_placed(delta, (a - 0.5) * delta[delta.shape[0] - 1, STEP], lam, j, reach[j])
+        return lam + m + side * half
     g = bore_geometry[a, j]
     m = g[0] - lam * g[1] + 0.5 * lam * lam * g[2]  # w = w0 − λ, to second order
     gap = g[3] - lam * g[4] + 0.5 * lam * lam * g[5]
@@ -827,16 +1012,20 @@ def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
 
 
 @njit(cache=True)
-def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding):
+def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding, delta):
     """Output play at grid point ``a`` from both envelopes there [rad]; the bores that set
     its upper and its lower end into ``binding[a]``."""
     top, bottom = np.inf, -np.inf
     for k in range(n_plus):
-        value = _bore_limit(bore_geometry, radius, reach, values, a, plus[k], 1)
+        value = _bore_limit(bore_geometry, radius, reach, values, a, plus[k], 1, delta)
+        if math.isnan(value):  # a bore off its place that holds its pin at no angle
+            return np.nan
         if value < top:
             top, binding[a, 0] = value, plus[k]
     for k in range(n_minus):
-        value = _bore_limit(bore_geometry, radius, reach, values, a, minus[k], -1)
+        value = _bore_limit(bore_geometry, radius, reach, values, a, minus[k], -1, delta)
+        if math.isnan(value):
+            return np.nan
         if value > bottom:
             bottom, binding[a, 1] = value, minus[k]
     return top - bottom
@@ -869,17 +1058,21 @@ def _lost_motion(
     reach = geometry[3] + clearance
     levels = np.empty((n_bores, 2), np.int64)
     pruned = TRUE
+    pins = int(delta[delta.shape[0] - 1, PINS])
     for j in range(n_bores):
-        level = (clearance[j] - clearance_low) / clearance_step
-        if level < -1e-9 or level > LEVELS + 1e-9:
+        # A bore, its pin or the eccentric off their places by up to D in all: the bore's range
+        # lies within those of the designed bore with D less and D more clearance.
+        moved = delta[pins + j, BORE_BOUND]
+        low = (clearance[j] - moved - clearance_low) / clearance_step
+        high = (clearance[j] + moved - clearance_low) / clearance_step
+        if low < -1e-9 or high > LEVELS + 1e-9:
             pruned = False  # outside the tabulated clearances: every bore, every time
-        level = min(max(level, 0.0), float(LEVELS))
-        levels[j, 0] = int(level)
-        levels[j, 1] = min(math.ceil(level), LEVELS)
+        levels[j, 0] = int(min(max(low, 0.0), float(LEVELS)))
+        levels[j, 1] = min(math.ceil(min(max(high, 0.0), float(LEVELS))), LEVELS)
     plus, minus = np.empty(2 * n_bores, np.int64), np.empty(2 * n_bores, np.int64)
     next_plus, next_minus = np.empty(n_bores, np.int64), np.empty(n_bores, np.int64)
-    lower = np.empty(entities.shape[2])
-    candidates = np.empty(entities.shape[2], np.int64)
+    lower = np.empty(2 * entities.shape[2])
+    candidates = np.empty(2 * entities.shape[2], np.int64)
 
     # Bounds per block.
     lag_peak = np.full(blocks, -np.inf)
@@ -933,19 +1126,29 @@ def _lost_motion(
         # Grid points 1 .. count − 2 lie inside the turn; its ends are taken as they are.
         for a in range(max(b * steps, 1), min((b + 1) * steps, count - 2) + 1):
             if math.isnan(play[a]):
-                play[a] = _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding)
+                play[a] = _grid_play(
+                    bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_minus, binding, delta
+                )
+                if math.isnan(play[a]):
+                    return JUMP, np.nan
                 best = max(best, play[a])
         for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
             if 1 <= a < count - 1 and math.isnan(play[a]):
                 other = min(a // steps, blocks - 1)
                 n_p, n_m = _bore_candidates(bore_bounds, n_bores, other, levels, pruned, next_plus, next_minus)
-                play[a] = _grid_play(bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m, binding)
+                play[a] = _grid_play(
+                    bore_geometry, radius, reach, values, a, next_plus, n_p, next_minus, n_m, binding, delta
+                )
+                if math.isnan(play[a]):
+                    return JUMP, np.nan
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
                 lag = _envelope_at(contacts, slot_of, geometry, LAG, slots[0], hidden, delta, phi, h, count)
                 lead = -_envelope_at(contacts, slot_of, geometry, LEAD, slots[1], hidden, delta, phi, h, count)
-                value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+                value = _play_anywhere(
+                    geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus, delta
+                )
                 if math.isnan(value):
                     return JUMP, np.nan
                 best = max(best, value)
@@ -957,7 +1160,9 @@ def _lost_motion(
                     continue
                 other = _envelope_at(contacts, slot_of, geometry, 1 - d, slots[1 - d], hidden, delta, phi, h, count)
                 lag, lead = (switch_values[0, i], -other) if d == 0 else (other, -switch_values[1, i])
-                value = _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus)
+                value = _play_anywhere(
+                    geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, minus, n_minus, delta
+                )
                 if math.isnan(value):
                     return JUMP, np.nan
                 best = max(best, value)
@@ -1001,12 +1206,12 @@ def _lost_motion(
         # end values; a kink of an envelope inside the step rises by about its change over it.
         top = np.inf
         for j in (binding[a, 0], binding[a + 1, 0]):
-            top = min(top, max(_bore_limit(bore_geometry, radius, reach, values, a, j, 1),
-                               _bore_limit(bore_geometry, radius, reach, values, a + 1, j, 1)))  # fmt: skip
+            top = min(top, max(_bore_limit(bore_geometry, radius, reach, values, a, j, 1, delta),
+                               _bore_limit(bore_geometry, radius, reach, values, a + 1, j, 1, delta)))  # fmt: skip
         bottom = -np.inf
         for j in (binding[a, 1], binding[a + 1, 1]):
-            bottom = max(bottom, min(_bore_limit(bore_geometry, radius, reach, values, a, j, -1),
-                                     _bore_limit(bore_geometry, radius, reach, values, a + 1, j, -1)))  # fmt: skip
+            below = _bore_limit(bore_geometry, radius, reach, values, a, j, -1, delta)
+            bottom = max(bottom, min(below, _bore_limit(bore_geometry, radius, reach, values, a + 1, j, -1, delta)))
         slack = abs(values[0, a + 1] - values[0, a]) + abs(values[1, a + 1] - values[1, a])
         if top - bottom + slack < result:
             continue
@@ -1045,7 +1250,7 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
     h, count = tables.grid[0], int(tables.grid[1])
     z1 = geometry[0]
     phi0 = 0.0
-    if delta.max() > 0.0:
+    if delta[: int(geometry[1]), : int(z1)].max() > 0.0:
         # Phase A: the first grid interval where λ(φ1) − φ1/z1 turns negative.
         first = -1
         for a in range(1, count):
@@ -1120,15 +1325,68 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
 # --------------------------------------------------------------------------- the kernel
 
 
+@njit(cache=True)
+def _sample(tables, delta, ring, places, s, work):
+    """Sample ``s`` into ``work`` (the layout of :data:`PIN_X` ..): the offset each pin
+    meets on each lobe, their sum ``(N, z1)`` (:func:`montecarlo.model.envelope.pair_errors`),
+    then the parts' places (``places`` row ``s``, :data:`PLACE_COLUMNS`, or none) and the
+    bounds on how far each pin and each bore moved relative to the disc's centre. Returns
+    whether any part is off its place."""
+    g = tables.geometry
+    n, z, n_cs = ring.shape[1], delta.shape[1], tables.bore_angles.shape[1]
+    columns = work.shape[1] - TRAILING
+    work[:] = 0.0
+    for k in range(n):
+        for j in range(z):
+            work[k, j] = delta[s, j] + ring[s, k]
+    last = work[work.shape[0] - 1]
+    last[CENTRE], last[STEP], last[Z1], last[PINS] = g[3], tables.grid[0], g[0], g[1]
+    last[RADIUS], last[ECCENTRICITY], last[BOLT_RADIUS] = g[2], g[3], g[5]
+    for j in range(n_cs):
+        work[n + j, BORE_COS], work[n + j, BORE_SIN] = tables.bore_angles[0, j], tables.bore_angles[1, j]
+    if places.shape[1] == 0:
+        return False
+    row = places[s]
+    moved = False
+    for i in range(row.size):
+        moved |= row[i] != 0.0
+    if not moved:
+        return False
+    shift = row[2 * n]  # the eccentricity's error
+    last[CENTRE] = g[3] + shift
+    last[RING_TURN] = contact.ring_turn(g[0], g[2], row[n : 2 * n])
+    for k in range(n):
+        work[k, columns + PIN_X], work[k, columns + PIN_Y] = contact.placed(g[2], g[1], k, row[k], row[n + k])
+        for d in range(2):
+            work[k, columns + LAST_ANGLE + 3 * d] = np.inf  # no contact yet
+        size = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
+        work[k, columns + PLACE_BOUND] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+    if row.size > 2 * n + 1:
+        for j in range(n_cs):
+            bore = work[n + j]
+            for i in range(4):  # bore radial, tangential, its pin's radial, tangential
+                bore[BORE_RADIAL + i] = row[2 * n + 1 + i * n_cs + j]
+            size = (math.sqrt(bore[BORE_RADIAL] ** 2 + bore[BORE_TANGENTIAL] ** 2)
+                    + math.sqrt(bore[PIN_RADIAL] ** 2 + bore[PIN_TANGENTIAL] ** 2) + abs(shift))  # fmt: skip
+            bore[BORE_BOUND] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+    elif shift != 0.0:
+        for j in range(n_cs):
+            work[n + j, BORE_BOUND] = abs(shift) * (1.0 + 1e-9)
+    return True
+
+
 @njit(cache=True, nogil=True)
-def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, first, last):
+def solve_range(tables, bore_tables, delta, ring, places, clearance, with_bores, out, first, last):
     """Figures of samples ``first .. last − 1`` into their rows of ``out`` ``(S, 7)``: ratio
     deviation, λ max, λ min, lost motion [rad], φ0, φ at the first bore contact, status
     (:data:`OK` or why the sample is doubtful). ``delta`` ``(S, z1)`` the lobes' profile
-    errors, ``ring`` ``(S, N)`` how much each ring pin's radius falls short: every kernel
-    takes the offset each pin meets on each lobe, their sum ``(N, z1)``
-    (:func:`montecarlo.model.envelope.pair_errors`). Without the GIL: threads take
-    slices (:func:`montecarlo.numerics.threads.in_slices`)."""
+    errors, ``ring`` ``(S, N)`` how much each ring pin's radius falls short, ``places``
+    ``(S, 2N + 1 [+ 4 N_cs])`` the parts off their places (:func:`_sample`; ``(S, 0)`` for
+    none): the ring pins' radial and tangential displacements, the eccentricity's error,
+    then the bores' and the output pins' radial and tangential displacements [mm]. A sample
+    with places has no ``φ0`` or ``Δφ`` (NaN: the seed's convention needs the designed
+    zero). Without the GIL: threads take slices
+    (:func:`montecarlo.numerics.threads.in_slices`)."""
     count = int(tables.grid[1])
     values = np.empty((2, count))
     slots = np.empty((2, count), np.int64)
@@ -1136,13 +1394,11 @@ def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, fi
     angles = np.empty((2, MAX_SWITCHES))
     switch_values = np.empty((2, MAX_SWITCHES))
     n, z = ring.shape[1], delta.shape[1]
-    lobe_error = np.empty((n, z))
+    lobe_error = np.empty((n + tables.bore_angles.shape[1] + 1, z + TRAILING))
     levels = np.empty((n, z, 2), np.int64)
     hidden = np.empty((2, count, HIDDEN_PINS), np.int64)
     for s in range(first, last):
-        for k in range(n):
-            for j in range(z):
-                lobe_error[k, j] = delta[s, j] + ring[s, k]
+        placed = _sample(tables, delta, ring, places, s, lobe_error)
         hidden[:] = -1
         _lobe_levels(lobe_error, tables.grid[4], tables.pairs, levels)
         status, deviation, lag_switches, peak = _lag(
@@ -1171,6 +1427,10 @@ def solve_range(tables, bore_tables, delta, ring, clearance, with_bores, out, fi
             )
             if status != OK:
                 out[s, 6] = status
+                continue
+            if placed:
+                out[s, 4], out[s, 5] = np.nan, np.nan
+                out[s, 6] = OK
                 continue
             out[s, 4], out[s, 5] = _backlash(tables, lobe_error, clearance[s], slots[0], hidden, values[0])
             if math.isnan(out[s, 5]):

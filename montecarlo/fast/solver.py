@@ -32,6 +32,7 @@ import numpy as np
 from ..model.envelope import contact_lobe, flank_contact, nearest_valley
 from ..model.geometry import Drive
 from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD, solve_or_nan
+from ..model.places import Placement
 from ..numerics.threads import in_slices
 from . import kernels
 
@@ -130,6 +131,13 @@ class FastSolver:
     bore_limit : float
         Largest bore clearance error the solver will see [mm], for the bores' bounds
         (larger clearances still solve, with every bore checked everywhere).
+    place_limit : float
+        Largest distance a ring pin will sit off its place relative to the disc's centre
+        (its own displacement and the eccentricity's error) [mm]: the pins that can carry
+        are kept for it (docs/model.md §2.4).
+    bore_place_limit : float
+        Largest distance a bore, its output pin and the eccentric will sit off their places
+        in all [mm], for the bores' bounds.
     """
 
     exact_angles_per_pitch = 24  # grid of the exact solver for the samples it takes over
@@ -137,12 +145,22 @@ class FastSolver:
     ANGLES_PER_PITCH = 16  # the grid of the tables
 
     def __init__(
-        self, drive: Drive, profile_limit: float, angles_per_pitch: int = ANGLES_PER_PITCH, bore_limit: float = 0.0
+        self,
+        drive: Drive,
+        profile_limit: float,
+        angles_per_pitch: int = ANGLES_PER_PITCH,
+        bore_limit: float = 0.0,
+        place_limit: float = 0.0,
+        bore_place_limit: float = 0.0,
     ):
         if not profile_limit > 0:
             raise ValueError("profile_limit must be positive")
+        if not place_limit >= 0:
+            raise ValueError("place_limit must be non-negative")
         self.drive = drive
         self.profile_limit = float(profile_limit)
+        self.place_limit = float(place_limit)
+        self.bore_place_limit = float(bore_place_limit)
         self.angles_per_pitch = angles_per_pitch
         count = drive.ring_pins * angles_per_pitch
         # Grid point i at (i − 1/2) h, from −h/2 to 2π + h/2: half a step off the pitch
@@ -157,7 +175,7 @@ class FastSolver:
         self.bore_limit = float(bore_limit)
         self.parallel = True  # samples across this process's threads (off in worker processes)
         self._bores: kernels.BoreTables | None = None
-        self._bores_high = 0.0
+        self._bores_range = (0.0, 0.0)  # the clearances the bores' tables cover [mm]
 
     # ----------------------------------------------------------------- tables
 
@@ -223,7 +241,15 @@ class FastSolver:
         rho = np.abs(drive.pin_circle_radius * np.exp(2j * np.pi * pin / k) - drive.eccentricity * np.exp(1j * angle))
         # The flank reaches radius R + e − δ at its tip: the pin touches while δ <= that gap.
         tip_gap = drive.pin_circle_radius + drive.eccentricity - rho
-        ends = flank_contact(drive, angle[..., None], pin[..., None], np.array([0.0, limit]), direction)
+        # The offsets that bound which pins can carry: none and the zone's largest; with parts
+        # off their places by up to w, a pin meets the designed contact's within δ ± w.
+        w = self.place_limit
+        ends = flank_contact(drive, angle[..., None], pin[..., None], np.array([0.0, limit, -w, limit + w]), direction)
+        if w == 0:
+            ends = type(ends)(ends.rotation[..., :2], ends.rate[..., :2])
+        else:  # a pin that meets no flank at −w stands into the disc there: it may carry
+            floor = np.where(np.isfinite(ends.rotation[..., 2]), ends.rotation[..., 2], -direction * np.inf)
+            ends = type(ends)(np.stack([floor, ends.rotation[..., 3]], axis=-1), ends.rate[..., 2:])
         # Near a lobe root the pin-centre curve is a parabola, |Γ| ≈ R − e − δ + c (θ − root)²,
         # so a pin at offset u from the root touches at |θ − root| = sqrt(u² + δ/c): λ is
         # analytic in x = sqrt(u² + δ/c) on both flanks. Within twice the zone of a lobe tip
@@ -276,7 +302,7 @@ class FastSolver:
         return {
             "floor": ends.rotation[..., 0],
             "at_limit": ends.rotation[..., 1],
-            "exists_at_limit": tip_gap >= limit,
+            "exists_at_limit": tip_gap >= limit + w,
             "tip_gap": tip_gap,
             "alpha": alpha, "beta": beta, "low": low, "span": span, "tip": tip,
             "rotation": rotation, "rate": rate, "curvature": curvature,
@@ -342,8 +368,9 @@ class FastSolver:
         entity_pin = np.zeros((2, blocks, most), np.int64)
         entity_lobe = np.zeros((2, blocks, most), np.int64)
         entity_slot = np.full((2, blocks, most, steps + 1), -1, np.int64)
-        lower = np.full((2, blocks, most, levels.size), np.inf)
-        upper = np.full((2, blocks, most, levels.size), np.inf)
+        lower = np.full((2, blocks, most, levels.size + 1), np.inf)
+        upper = np.full((2, blocks, most, levels.size + 1), np.inf)
+        lower[..., kernels.UNBOUNDED] = -np.inf  # the level of no bound (parts off their places)
         for d in range(2):
             for b in range(blocks):
                 points = min(steps + 1, count - b * steps)
@@ -354,9 +381,9 @@ class FastSolver:
                     ks = np.array([at[i] for i in rows])
                     entity_slot[d, b, e, rows] = ks
                     a = b * steps + rows
-                    lower[d, b, e] = low_bound[d, a, ks].min(axis=0)
+                    lower[d, b, e, :-1] = low_bound[d, a, ks].min(axis=0)
                     if rows.size == points:
-                        upper[d, b, e] = high_bound[d, a, ks].max(axis=0)
+                        upper[d, b, e, :-1] = high_bound[d, a, ks].max(axis=0)
 
         out = drive.output
         bore_angles = out.bore_angles if out is not None else np.zeros(1)
@@ -392,14 +419,14 @@ class FastSolver:
             bore_angles=np.ascontiguousarray(np.stack([np.cos(bore_angles), np.sin(bore_angles)])),
         )
 
-    def _bore_tables(self, clearance_high: float) -> kernels.BoreTables:
+    def _bore_tables(self, low: float, clearance_high: float) -> kernels.BoreTables:
         """The bores' geometry on the grid, and bounds of each bore's range per block and
-        clearance level (from the designed clearance to ``clearance_high``) [docs/model.md §5.2]."""
+        clearance level (from ``low``, the designed clearance less what parts off their places
+        can take, to ``clearance_high``) [docs/model.md §5.2]."""
         drive, h = self.drive, self.spacing
         out = drive.output
         radius = out.bolt_circle_diameter / 2
         geometry = np.ascontiguousarray(np.stack(bore_phases(drive, self.grid), axis=-1))
-        low = drive.designed_bore_clearance
         step = max(clearance_high - low, 1e-9) / kernels.LEVELS
         reach = drive.eccentricity + low + step * np.arange(kernels.LEVELS + 1)  # (L,)
         steps, blocks = kernels.BLOCK_STEPS, int(self.packed.grid[2])
@@ -422,12 +449,40 @@ class FastSolver:
             bounds=np.ascontiguousarray(np.stack(bounds, axis=-1)),
         )
 
+    def _places(self, placement: Placement | None, cases: int, bores: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The kernels' ``places`` ``(S, 2N + 1 [+ 4 N_cs])`` (``(S, 0)`` for none), checked
+        against ``place_limit``; and how far each bore, its pin and the eccentric moved in all
+        ``(S, N_cs)`` [mm], which widens the bores' tables."""
+        drive = self.drive
+        if placement is None:
+            return np.zeros((cases, 0)), np.zeros((cases, 1))
+        if placement.cases != cases:
+            raise ValueError(f"placement has {placement.cases} cases, profile_error {cases}")
+        shift = np.abs(placement.eccentricity_error)
+        pins = np.hypot(placement.pin_radial, placement.pin_tangential) + shift[:, None]
+        if pins.max(initial=0.0) > self.place_limit * (1 + 1e-12):
+            raise ValueError(
+                f"a ring pin sits {pins.max():.3g} mm off its place relative to the disc's centre, beyond this "
+                f"table's place_limit of {self.place_limit:.3g} mm"
+            )
+        parts = [placement.pin_radial, placement.pin_tangential, placement.eccentricity_error[:, None]]
+        moved = np.zeros((cases, 1))
+        if bores and placement.bores_moved:
+            parts += [placement.bore_radial, placement.bore_tangential, placement.output_pin_radial,
+                      placement.output_pin_tangential]  # fmt: skip
+            bore = np.hypot(placement.bore_radial, placement.bore_tangential)
+            moved = bore + np.hypot(placement.output_pin_radial, placement.output_pin_tangential) + shift[:, None]
+        elif bores:
+            moved = np.repeat(shift[:, None], drive.output.output_pins, axis=1)
+        return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=float), moved
+
     def solve(
         self,
         profile_error: np.ndarray,
         bore_error: np.ndarray | None = None,
         *,
         ring_error: np.ndarray | None = None,
+        placement: Placement | None = None,
         fallback: bool = True,
     ) -> dict[str, np.ndarray]:
         """Kinematic figures of each sample, as :func:`montecarlo.model.kinematics.solve` gives them.
@@ -442,6 +497,10 @@ class FastSolver:
         ring_error : ndarray (S, N) or None
             How much each ring pin's radius falls short of nominal [mm]; with the profile
             error it must stay within ``profile_limit``.
+        placement : Placement or None
+            Parts off their places (docs/model.md §2.4): a ring pin's distance off its place
+            relative to the disc's centre within ``place_limit``. A sample with places has no
+            ``φ0`` or ``Δφ`` (NaN), as in the exact solver.
         fallback : bool
             Solve the samples the tables cannot vouch for with the exact solver (default);
             without it their figures are NaN (for searches that only need candidates).
@@ -462,15 +521,25 @@ class FastSolver:
             raise ValueError(f"bore_error must have shape ({s}, {drive.output.output_pins})")
         # The kernels take each bore's whole radial clearance: designed plus error.
         clearance = bore_error + drive.designed_bore_clearance if bores else np.zeros((s, 1))
+        places, moved = self._places(placement, s, bores)
         if bores:
-            high = float(clearance.max(initial=0.0))
-            if self._bores is None or high > self._bores_high:
-                self._bores_high = max(high, self.bore_limit + drive.designed_bore_clearance)
-                self._bores = self._bore_tables(self._bores_high)
+            # A bore, its pin or the eccentric off their places by D in all: its range lies
+            # between the designed bore's with D less and D more clearance (the kernels' bounds).
+            # The tables' range is the solver's own (bore_limit, bore_place_limit) unless a
+            # sample needs more: the same tables, and so the same figures, in every worker.
+            designed = drive.designed_bore_clearance
+            low = min(float((clearance - moved).min(initial=np.inf)), designed - self.bore_place_limit)
+            high = max(float((clearance + moved).max(initial=0.0)), self.bore_limit + designed)
+            covered = self._bores_range
+            if self._bores is None or low < covered[0] or high > covered[1]:
+                self._bores_range = (
+                    (low, high) if self._bores is None else (min(low, covered[0]), max(high, covered[1]))
+                )
+                self._bores = self._bore_tables(*self._bores_range)
             bore_tables = self._bores
         else:
             bore_tables = _NO_BORES
-        arrays = (self.packed, bore_tables, delta, ring, np.ascontiguousarray(clearance), bores)
+        arrays = (self.packed, bore_tables, delta, ring, places, np.ascontiguousarray(clearance), bores)
         out = np.full((s, 7), np.nan)
 
         def part(first: int, last: int) -> None:
@@ -498,7 +567,7 @@ class FastSolver:
             # A sample neither can solve gets NaN figures (it then fails every limit).
             exact = solve_or_nan(
                 drive, delta[rows], errors, list(result), None if ring_error is None else ring[rows],
-                angles_per_pitch=self.exact_angles_per_pitch,
+                None if placement is None else placement[rows], angles_per_pitch=self.exact_angles_per_pitch,
             )  # fmt: skip
             for name in list(result):
                 result[name][rows] = exact[name]

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..mc.chunks import ERRORS, PIN_ERRORS
+from ..mc.placing import POSITIONS
 from .files import atomic_write
 
 CHECKPOINT_KEY = b"montecarlo"  # the Parquet metadata naming a checkpoint's run and chunk
@@ -25,11 +26,12 @@ def write_parquet(path: Path, frame: pd.DataFrame, stamp: dict | None = None) ->
 
 def write_samples(path: Path, frame: pd.DataFrame, stamp: dict | None = None) -> None:
     """:func:`write_parquet` for a chunk's samples, the sampled errors as fixed-size lists
-    (one value per lobe, per bore): arrow builds those from one array, eight times faster
+    (one value per lobe, per bore, per pin): arrow builds those from one array, eight times faster
     than from a list of arrays."""
     import pyarrow as pa
 
-    lists = [name for name in (*ERRORS, *PIN_ERRORS) if name in frame.columns]
+    every = (*ERRORS, *PIN_ERRORS, *(name for pair in POSITIONS for name in pair))
+    lists = [name for name in every if name in frame.columns]
     table = pa.Table.from_pandas(frame.drop(columns=lists), preserve_index=False)
     for name in lists:  # back in the frame's column order
         values = np.stack(frame[name].to_numpy()) if len(frame) else np.empty((0, 0))

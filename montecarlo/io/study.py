@@ -13,7 +13,10 @@ and what is wrong. Tables and keys::
                   or a grade: "H7"), output_pin_fit ("g6"), ring_pin_fit ("h5"),
                   pin_distribution (ISO 286 classes, docs/model.md §2.3); profile_zone
                   ("removed": [0, δ_max] beyond the designed profile, the paper's; or
-                  "centred" on it: material added or removed, ±δ_max/2)
+                  "centred" on it: material added or removed, ±δ_max/2); the parts' places
+                  (docs/model.md §6.7): pin_position_mm, pin_circle_fit,
+                  eccentricity_tolerance_mm, bore_position_mm, output_pin_position_mm,
+                  bolt_circle_fit, place_distribution
     [load]        rated_torque_nm, face_width_mm, test_torque_nm, contact_law,
                   contact_stiffness_n_per_mm, youngs_modulus_mpa, poisson_ratio (optional:
                   the loaded drive, docs/model.md §8)
@@ -35,7 +38,7 @@ from pathlib import Path
 from ..errors import StudyError
 from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
 from ..mc.study import MAX_COST, MAX_SAMPLES, Limits, Study, default_cost, samples_problem
-from ..model.fits import parse_class
+from ..model.fits import limit_deviations, parse_class
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
 from ..model.loaded import LoadError, check_load
@@ -45,6 +48,9 @@ from .text import ENCODING, decimal
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
+PLACE_KEYS = ("pin_position_mm", "pin_circle_fit", "eccentricity_tolerance_mm", "bore_position_mm",
+              "output_pin_position_mm", "bolt_circle_fit", "place_distribution")  # fmt: skip
+"""The parts' places of ``[tolerances]`` (docs/model.md §6.7)."""
 KEYS = {
     "study": {"name", "title", "seed", "samples", "until_decided", "max_samples"},
     "drive": {
@@ -55,7 +61,7 @@ KEYS = {
     "tolerances": {
         "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
         "empirical_profile", "empirical_bore", "sampling", "bore_fit", "output_pin_fit", "ring_pin_fit",
-        "pin_distribution", "profile_zone",
+        "pin_distribution", "profile_zone", *PLACE_KEYS,
     },
     "load": set(LOAD_KEYS),
     "limits": {
@@ -329,6 +335,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     pin_distribution = _distribution(
         reader, tol, "pin_distribution", "", path, common if common != "empirical" else "uniform"
     )
+    places = _places(reader, tol, drive, path, common)
     study = Study(
         path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
@@ -337,10 +344,112 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         bore_cost=bore_cost, load=load,
         sampling=sampling, overrides=tuple(overrides), until_decided=until_decided, max_samples=max_samples,
         bore_fit=bore_letter, output_pin_fit=output_pin_fit, ring_pin_fit=ring_pin_fit,
-        pin_distribution=pin_distribution, profile_centred=placement == "centred",
+        pin_distribution=pin_distribution, profile_centred=placement == "centred", **places,
     )  # fmt: skip
     _check_fits(reader, study)
+    _check_places(reader, study)
     return study
+
+
+def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object) -> dict:
+    """The parts' places of ``[tolerances]`` (:data:`PLACE_KEYS`) as :class:`Study` fields."""
+    given = [key for key in PLACE_KEYS if key in tol]
+    for key in ("bore_position_mm", "output_pin_position_mm", "bolt_circle_fit"):
+        if key in tol and drive.output is None:
+            raise reader.fail(f"tolerances.{key}", "needs the output mechanism in [drive] (output_pins, ...)")
+    if given == ["place_distribution"]:
+        raise reader.fail("tolerances.place_distribution", "needs a toleranced place: pin_position_mm, ...")
+    places: dict = {}
+    fields = {"pin_position_mm": "pin_position", "eccentricity_tolerance_mm": "eccentricity_tolerance",
+              "bore_position_mm": "bore_position", "output_pin_position_mm": "output_pin_position"}  # fmt: skip
+    for key, field in fields.items():
+        value = reader.number(tol, "tolerances", key, positive=False)
+        if value is not None and value < 0:
+            raise reader.fail(f"tolerances.{key}", f"must not be negative, got {value:g}")
+        if value is not None:
+            places[field] = value
+    for key in ("pin_circle_fit", "bolt_circle_fit"):
+        if key in tol:
+            text = tol[key]
+            try:
+                tc = parse_class(text)
+            except ToleranceError as error:
+                raise reader.fail(f"tolerances.{key}", str(error)) from None
+            if tc.grade in ("01", "0"):
+                raise reader.fail(f"tolerances.{key}", f"IT{tc.grade} is not supported here; use IT1 to IT18")
+            places[key] = str(tc)
+    if "place_distribution" in tol or given:
+        kind = tol.get("place_distribution", common if common in ("uniform", "normal") else "uniform")
+        if kind not in ("uniform", "normal"):
+            raise reader.fail(
+                "tolerances.place_distribution",
+                f"must be uniform or normal (a place has no one worst end, and measured places are not read yet), "
+                f"got {kind!r}",
+            )
+        places["place_distribution"] = _distribution(reader, {**tol, "place_distribution": kind},
+                                                     "place_distribution", "", path)  # fmt: skip
+    return places
+
+
+def _check_places(reader: _Reader, study: Study) -> None:
+    """The parts' places against what the drive leaves room for: no ring pin standing into
+    a disc, no output pin jammed in its bore, nothing the loaded drive's fast path lacks."""
+    if not study.places_toleranced:
+        return
+    drive = study.drive
+    key = next(f"tolerances.{k}" for k in PLACE_KEYS if k in _given(study))
+    if study.load is not None:
+        raise reader.fail(key, "parts off their places are not in the loaded drive's fast path yet: leave out the "
+                               "[load] table, or the places")  # fmt: skip
+    for fit, diameter, name in ((study.pin_circle_fit, 2 * drive.pin_circle_radius, "pin_circle_fit"),
+                                (study.bolt_circle_fit, drive.output.bolt_circle_diameter if drive.output else 0.0,
+                                 "bolt_circle_fit")):  # fmt: skip
+        if fit is None:
+            continue
+        try:
+            limit_deviations(fit, diameter)
+        except ToleranceError as error:
+            raise reader.fail(f"tolerances.{name}", f"{error} (the circle's diameter, {diameter:g} mm)") from None
+    # A pin can come in by its own zone's radius, the pin circle's smallest and the eccentric
+    # longer by its tolerance; the least offset a pin meets on a lobe must take that.
+    inward = study.pin_position / 2 + max(-study.pin_circle_range[0], 0.0) + study.eccentricity_tolerance
+    room = min(study.profile_floor(g) for g in study.profile_grades) + study.ring_pin_range[0]
+    if inward > room + 1e-12:
+        name = "pin_position_mm" if study.pin_position else "pin_circle_fit" if study.pin_circle_fit else (
+            "eccentricity_tolerance_mm")  # fmt: skip
+        raise reader.fail(
+            f"tolerances.{name}",
+            f"a ring pin can come {inward * 1000:g} µm nearer the disc's centre (its position, the pin circle and the "
+            f"eccentric together), more than the least profile offset, {room * 1000:g} µm: it would stand into the "
+            f"disc; a designed profile_modification_mm of at least {study.profile_modification + inward - room:.6g} "
+            "makes room",
+        )
+    if study.place_limit >= max_profile_error(drive):
+        raise reader.fail(key, f"a ring pin can sit {study.place_limit * 1000:g} µm off its place, not small against "
+                               f"the eccentricity {drive.eccentricity:g} mm")  # fmt: skip
+    if drive.output is None or (not study.bore_places and not study.eccentricity_tolerance):
+        return
+    least = drive.designed_bore_clearance + min(study.bore_offset(g) for g in study.bore_grades)
+    least += study.output_pin_range[0]
+    if study.bore_place_limit > least + 1e-12:
+        keys = ("bore_position_mm", "output_pin_position_mm", "bolt_circle_fit")
+        name = next((k for k in keys if k in _given(study)), "eccentricity_tolerance_mm")
+        raise reader.fail(
+            f"tolerances.{name}",
+            f"bores, output pins and the eccentric can sit {study.bore_place_limit * 1000:g} µm off their places in "
+            f"all, more than the bores' least radial clearance, {least * 1000:g} µm: a pin could jam in its bore; "
+            "choose a looser bore fit or a tighter position",
+        )
+
+
+def _given(study: Study) -> set[str]:
+    """The place keys a study sets."""
+    fields = {
+        "pin_position_mm": study.pin_position, "pin_circle_fit": study.pin_circle_fit,
+        "eccentricity_tolerance_mm": study.eccentricity_tolerance, "bore_position_mm": study.bore_position,
+        "output_pin_position_mm": study.output_pin_position, "bolt_circle_fit": study.bolt_circle_fit,
+    }  # fmt: skip
+    return {key for key, value in fields.items() if value}
 
 
 def _bore_fit(reader: _Reader, table: dict) -> tuple[str, int | None]:

@@ -41,6 +41,7 @@ from ..errors import AuditStopped
 from ..model.kinematics import solve_or_nan
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import solve_loaded_or_nan
+from ..model.places import Placement
 from .sampling import audit_generator
 from .study import MINIMUM_LIMITS, Study
 from .yields import limits_of, passes
@@ -134,10 +135,15 @@ def compared_of(study: Study) -> tuple[str, ...]:
 
 
 def solve_exactly(
-    study: Study, profile: np.ndarray, bore: np.ndarray | None, ring: np.ndarray | None = None
+    study: Study,
+    profile: np.ndarray,
+    bore: np.ndarray | None,
+    ring: np.ndarray | None = None,
+    placement: Placement | None = None,
 ) -> dict[str, np.ndarray]:
-    """The exact solver's figures of samples ``(S, z1)``, bore errors ``(S, N_cs)`` and ring
-    pins' shortfalls ``(S, N)`` or None [mm] (:func:`montecarlo.mc.chunks.solver_errors`);
+    """The exact solver's figures of samples ``(S, z1)``, bore errors ``(S, N_cs)``, ring
+    pins' shortfalls ``(S, N)`` or None [mm] (:func:`montecarlo.mc.chunks.solver_errors`) and
+    parts off their places (:func:`montecarlo.mc.placing.placement_of`);
     in a loaded study also the loaded reference's (:func:`montecarlo.model.loaded.solve_loaded`).
 
     A sample the exact solver cannot solve gets NaN figures and ``solved`` False
@@ -145,7 +151,7 @@ def solve_exactly(
     figures; the rest of the batch is not lost. A sample the loaded reference refuses (a
     contact loaded past the line-contact formula) gets NaN loaded figures.
     """
-    result = solve_or_nan(study.drive, profile, bore, COMPARED, ring)
+    result = solve_or_nan(study.drive, profile, bore, COMPARED, ring, placement)
     if study.load is not None:
         loaded = solve_loaded_or_nan(study.drive, profile, bore, study.load, ring_error=ring)
         result.update(loaded)

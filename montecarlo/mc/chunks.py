@@ -21,7 +21,9 @@ from ..fast.solver import FastSolver
 from ..model.kinematics import solve_or_nan
 from ..model.loaded import FIGURES as LOADED
 from ..model.loaded import solve_loaded_or_nan
-from .sampling import BLOCK, block_generator, draw_block, draw_pins, pin_generator
+from ..model.places import Placement
+from .placing import draw_places, place_columns, placement_of
+from .sampling import BLOCK, block_generator, draw_block, draw_pins, pin_generator, place_generator
 from .study import Study
 from .yields import passes
 
@@ -73,8 +75,10 @@ def extend(combination: tuple[int, int], have: int, want: int, chunk_samples: in
 
 
 def fast_solver(study: Study) -> FastSolver:
-    """The study's fast solver (tables for its drive and its largest profile and bore errors)."""
-    return FastSolver(study.drive, study.profile_limit, bore_limit=study.clearance_limit)
+    """The study's fast solver (tables for its drive, its largest profile and bore errors and
+    its parts' farthest places)."""
+    return FastSolver(study.drive, study.profile_limit, bore_limit=study.clearance_limit,
+                      place_limit=study.place_limit, bore_place_limit=study.bore_place_limit)  # fmt: skip
 
 
 def metrics_of(study: Study) -> tuple[str, ...]:
@@ -113,7 +117,7 @@ def run_chunk(
     drive = study.drive
     profile_zone, bore_zone = study.zones(chunk.profile_grade, chunk.bore_grade)
     bores = drive.output.output_pins if drive.output is not None else 0
-    profiles, bore_errors, rings, outputs, ids = [], [], [], [], []
+    profiles, bore_errors, rings, outputs, places, ids = [], [], [], [], [], []
     wanted = error_columns(study)
     ring_range = study.ring_pin_range if "ring_pin_error_mm" in wanted else None
     output_range = study.output_pin_range if "output_pin_error_mm" in wanted else None
@@ -133,6 +137,9 @@ def run_chunk(
             )  # fmt: skip
             rings.append(pins.ring)
             outputs.append(pins.output)
+        if study.places_toleranced:
+            places.append(draw_places(place_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block), BLOCK,
+                                      study))  # fmt: skip
         ids.append(block * BLOCK + np.arange(BLOCK))
     profile = np.concatenate(profiles)[: chunk.samples]
     bore_error = np.concatenate(bore_errors)[: chunk.samples]
@@ -148,13 +155,19 @@ def run_chunk(
             output = np.concatenate(outputs)[: chunk.samples]
             drawn["output_pin_error_mm"] = list(output)
             bore = bore_error + output
+    placement = None
+    if places:
+        for name in place_columns(study):
+            values = np.concatenate([block[name] for block in places])[: chunk.samples]
+            drawn[name] = list(values) if values.ndim > 1 else values
+        placement = placement_of(study, drawn)
 
     if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
         # A sample the exact solver cannot solve has NaN figures: it fails every limit.
-        result = solve_or_nan(drive, profile, bore, METRICS, ring)
+        result = solve_or_nan(drive, profile, bore, METRICS, ring, placement)
         result["exact"] = np.ones(chunk.samples, bool)
     else:
-        result = _solve_in_batches(solver, profile, bore, ring)
+        result = _solve_in_batches(solver, profile, bore, ring, placement)
     columns = {name: result[name] for name in METRICS}
     info = {"fallback": int(np.count_nonzero(result["exact"]))}
     if study.load is not None:
@@ -187,17 +200,22 @@ def _solve_in_batches(
     profile: np.ndarray,
     bore_error: np.ndarray | None,
     ring: np.ndarray | None = None,
+    placement: Placement | None = None,
 ) -> dict:
     """A fast solver (rigid or loaded) over ``SOLVE_BATCH`` samples at a time, so that a chunk's memory stays
-    bounded whatever its size. Samples are solved independently: batching changes nothing."""
+    bounded whatever its size. Samples are solved independently: batching changes nothing. The
+    loaded solver takes no places (a study with places has no load, :mod:`montecarlo.io.study`)."""
 
-    def part(array: np.ndarray | None, i: int) -> np.ndarray | None:
+    def part(array, i: int):
         return None if array is None else array[i : i + SOLVE_BATCH]
 
-    parts = [
-        solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i))
-        for i in range(0, len(profile), SOLVE_BATCH)
-    ]
+    def solve(i: int) -> dict:
+        if placement is None:
+            return solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i))
+        return solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i),
+                            placement=part(placement, i))  # fmt: skip
+
+    parts = [solve(i) for i in range(0, len(profile), SOLVE_BATCH)]
     return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
 
 
@@ -212,7 +230,7 @@ def error_columns(study: Study) -> tuple[str, ...]:
     extra = ("ring_pin_error_mm",) if study.ring_pin_fit is not None else ()
     if study.output_pin_fit is not None and study.drive.output is not None:
         extra += ("output_pin_error_mm",)
-    return ERRORS + extra
+    return ERRORS + extra + place_columns(study)
 
 
 def solver_errors(study: Study, frame: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -106,6 +106,12 @@ def pin_generator(seed: int, profile_grade: int | str, bore_grade: int | str, bl
     return _stream(seed, profile_grade, bore_grade, int(block), 1)
 
 
+def place_generator(seed: int, profile_grade: int | str, bore_grade: int | str, block: int) -> np.random.Generator:
+    """The generator of one block's parts off their places (:mod:`montecarlo.mc.placing`): a
+    stream of its own, so that a study without toleranced places draws what it always drew."""
+    return _stream(seed, profile_grade, bore_grade, int(block), 2)
+
+
 @dataclass(frozen=True)
 class Pins:
     """Sampled pins of one block: how much each ring pin's radius ``(S, N)`` and each output

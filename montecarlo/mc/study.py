@@ -99,6 +99,14 @@ class Study:
     ring_pin_fit: str | None = None  # the ring pins' tolerance class ("h5"), or pins at nominal
     pin_distribution: Distribution = UNIFORM  # of the pins' diameters over their zones
     profile_centred: bool = False  # the profile zone centred on the designed profile (material added or removed)
+    # Parts off their places (docs/model.md §2.4, §6.7); 0 or None: in place.
+    pin_position: float = 0.0  # diameter of each ring pin's position zone about its true place [mm] (ISO 1101)
+    pin_circle_fit: str | None = None  # ISO 286 class of the pin circle's diameter (one per housing)
+    eccentricity_tolerance: float = 0.0  # the eccentricity within e ± this [mm]
+    bore_position: float = 0.0  # diameter of each bore's position zone on the disc [mm]
+    output_pin_position: float = 0.0  # diameter of each output pin's position zone on the flange [mm]
+    bolt_circle_fit: str | None = None  # ISO 286 class of the output pins' bolt-circle diameter (one per flange)
+    place_distribution: Distribution = UNIFORM  # of the places over their zones
 
     @property
     def digest(self) -> str:
@@ -161,6 +169,49 @@ class Study:
         return self.ring_pin_fit is not None or (self.output_pin_fit is not None and self.drive.output is not None)
 
     @property
+    def pin_circle_range(self) -> tuple[float, float]:
+        """How far the pin circle's radius can sit from nominal, ``(least, most)`` [mm]: half
+        its class's deviations on the diameter."""
+        return _half_deviations(self.pin_circle_fit, 2 * self.drive.pin_circle_radius)
+
+    @property
+    def bolt_circle_range(self) -> tuple[float, float]:
+        """How far the output pins' bolt-circle radius can sit from nominal [mm]."""
+        if self.drive.output is None:
+            return 0.0, 0.0
+        return _half_deviations(self.bolt_circle_fit, self.drive.output.bolt_circle_diameter)
+
+    @property
+    def ring_places(self) -> bool:
+        """Whether samples draw the ring pins' places or the eccentricity."""
+        return bool(self.pin_position or self.pin_circle_fit or self.eccentricity_tolerance)
+
+    @property
+    def bore_places(self) -> bool:
+        """Whether samples draw the bores' or the output pins' places."""
+        return self.drive.output is not None and bool(self.bore_position or self.output_pin_position or
+                                                      self.bolt_circle_fit)  # fmt: skip
+
+    @property
+    def places_toleranced(self) -> bool:
+        """Whether samples draw any part's place (:mod:`montecarlo.mc.placing`)."""
+        return self.ring_places or self.bore_places
+
+    @property
+    def place_limit(self) -> float:
+        """The farthest a ring pin can sit off its place relative to the disc's centre [mm]
+        (for the fast solver's tables)."""
+        return self.pin_position / 2 + max(map(abs, self.pin_circle_range)) + self.eccentricity_tolerance
+
+    @property
+    def bore_place_limit(self) -> float:
+        """The farthest a bore, its output pin and the eccentric can sit off their places in all [mm]."""
+        if self.drive.output is None:
+            return 0.0
+        return ((self.bore_position + self.output_pin_position) / 2 + max(map(abs, self.bolt_circle_range))
+                + self.eccentricity_tolerance)  # fmt: skip
+
+    @property
     def profile_limit(self) -> float:
         """Largest offset any ring pin can meet on a lobe, its profile error and its own
         shortfall [mm] (for the fast solvers' tables)."""
@@ -217,6 +268,14 @@ class Study:
 
 
 ADAPTIVE_CAP = 8  # an adaptive run's default cap: this many times the study's samples
+
+
+def _half_deviations(fit: str | None, diameter: float) -> tuple[float, float]:
+    """Half an ISO 286 class's lower and upper deviations on ``diameter`` [mm], (0, 0) for none."""
+    if fit is None:
+        return 0.0, 0.0
+    low, high = limit_deviations(fit, diameter)
+    return low / 2 + 0.0, high / 2 + 0.0
 
 
 def samples_problem(sampling: str, samples: int, until_decided: bool = False) -> str | None:

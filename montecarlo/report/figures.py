@@ -279,25 +279,25 @@ def contributions_chart(summary: dict) -> Markup | None:
     Figure = _pyplot()
     metrics = [m for m, v in sobol["metrics"].items() if v]
     groups = sobol["groups"]
-    fig = Figure(figsize=(6.4, 1.0 + 0.45 * len(metrics) * len(groups)))
-    ax = fig.add_subplot()
-    rows, labels = [], []
-    for m in metrics:
-        for g in groups:
-            rows.append(sobol["metrics"][m][g])
-            labels.append(f"{SOBOL_LABELS.get(m, m)}: {g}")
-    y = np.arange(len(rows))[::-1]
-    total = np.array([r["total"] for r in rows])
-    conf = np.array([r["total_conf"] for r in rows])
-    first = np.array([r["first"] for r in rows])
-    ax.barh(y, np.clip(total, 0, None), xerr=conf, color="#90a4ae", label="total (with interactions)")
-    ax.plot(np.clip(first, 0, None), y, "o", color=FOCUS_COLOUR, label="alone (first order)")
-    ax.set_yticks(y, labels)
-    ax.set_xlim(0.0, 1.1)  # shares; an estimate past 1 is noise, its interval shows how much
-    ax.set_xlabel("share of the figure's variance [-]")
-    ax.set_title(f"Where the spread comes from, IT{sobol['combination'][0]}/IT{sobol['combination'][1]}")
-    ax.legend(fontsize=9, loc="lower right")
-    fig.tight_layout()
+    # One panel a figure, the feature groups as rows: readable however many groups a study has.
+    fig = Figure(figsize=(7.2, 1.5 + 0.38 * len(groups)))
+    axes = fig.subplots(1, len(metrics), sharey=True, squeeze=False)[0]
+    y = np.arange(len(groups))[::-1]
+    for ax, m in zip(axes, metrics, strict=True):
+        rows = [sobol["metrics"][m][g] for g in groups]
+        total = np.array([r["total"] for r in rows])
+        conf = np.array([r["total_conf"] for r in rows])
+        first = np.array([r["first"] for r in rows])
+        ax.barh(y, np.clip(total, 0, None), xerr=conf, color="#90a4ae", label="total (with interactions)")
+        ax.plot(np.clip(first, 0, None), y, "o", color=FOCUS_COLOUR, label="alone (first order)")
+        ax.set_xlim(0.0, 1.1)  # shares; an estimate past 1 is noise, its interval shows how much
+        ax.set_title(SOBOL_LABELS.get(m, m), fontsize=10)
+        ax.set_xlabel("share of variance [-]", fontsize=9)
+    axes[0].set_yticks(y, groups)
+    fig.suptitle(f"Where the spread comes from, IT{sobol['combination'][0]}/IT{sobol['combination'][1]}")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=2, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
     return _svg(fig)
 
 

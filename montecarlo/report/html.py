@@ -167,6 +167,8 @@ def context(folder: Path) -> dict:
         "fits": tolerances.get("fits", {"bore": "H{grade}"}),
         "profile_centred": tolerances.get("profile_zone") == "centred",
         "pin_distribution": _describe(tolerances.get("fits", {}).get("pin_distribution", {"kind": "uniform"})),
+        "places": tolerances.get("places", {}),
+        "place_distribution": _describe(tolerances.get("places", {}).get("distribution", {"kind": "uniform"})),
         "figures": {
             "heatmap": heatmap(summary),
             "cost_yield": cost_yield(summary),

@@ -139,6 +139,7 @@ def tolerances_record(study: Study) -> dict:
         "tooth_to_tooth": study.tooth_to_tooth,
         "profile_zone": "centred" if study.profile_centred else "removed",
         "fits": fits_record(study),
+        **({"places": places_record(study)} if study.places_toleranced else {}),
         "sampling": study.sampling,
         "cost": {
             "profile": {str(g): c for g, c in study.profile_cost.items()},
@@ -165,6 +166,29 @@ def fits_record(study: Study) -> dict:
         record["pin_distribution"] = {"kind": kind} | (
             {"cp": study.pin_distribution.cp, "cpk": study.pin_distribution.cpk} if kind == "normal" else {}
         )
+    return record
+
+
+def places_record(study: Study) -> dict:
+    """The parts' places a study tolerances (docs/model.md §6.7), each as the study gives it
+    with what it allows [mm], and how they spread over their zones."""
+    record: dict = {}
+    if study.pin_position:
+        record["pin_position_mm"] = study.pin_position
+    if study.pin_circle_fit is not None:
+        record["pin_circle_fit"] = study.pin_circle_fit
+        record["pin_circle_radius_error_mm"] = list(study.pin_circle_range)
+    if study.eccentricity_tolerance:
+        record["eccentricity_tolerance_mm"] = study.eccentricity_tolerance
+    if study.bore_position and study.drive.output is not None:
+        record["bore_position_mm"] = study.bore_position
+    if study.output_pin_position and study.drive.output is not None:
+        record["output_pin_position_mm"] = study.output_pin_position
+    if study.bolt_circle_fit is not None and study.drive.output is not None:
+        record["bolt_circle_fit"] = study.bolt_circle_fit
+        record["bolt_circle_radius_error_mm"] = list(study.bolt_circle_range)
+    kind = study.place_distribution.kind
+    record["distribution"] = {"kind": kind} | ({"cp": study.place_distribution.cp} if kind == "normal" else {})
     return record
 
 

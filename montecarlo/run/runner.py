@@ -41,9 +41,11 @@ from ..io.files import atomic_write, write_text
 from ..io.parquet import CHECKPOINT_KEY, write_parquet, write_samples
 from ..mc import audit
 from ..mc.chunks import Chunk, error_columns, extend, metrics_of, plan, solver_errors
+from ..mc.placing import placement_of
 from ..mc.study import Study
 from ..mc.yields import next_size, passes, summarise
 from ..model.loaded import LoadError
+from ..model.places import Placement
 from . import executors
 from .checkpoints import checkpoint_ok, inputs_digest, prepare_checkpoints
 from .lock import Lock
@@ -266,8 +268,8 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
     say(f"{study.name}: fitting surfaces, allowable tolerances and the quote")
     decisions = analyse_run(study, cells, samples, chosen)
     focus = next(c for c in cells if [c["profile_grade"], c["bore_grade"]] == decisions["focus"])
-    worst_profile, worst_bore, worst_ring = _worst_errors(study, checkpoints, chunks, focus)
-    write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus, worst_ring))
+    worst_profile, worst_bore, worst_ring, worst_places = _worst_errors(study, checkpoints, chunks, focus)
+    write_parquet(folder / "curves.parquet", ratio_curves(study, worst_profile, focus, worst_ring, worst_places))
     pg, bg = focus["profile_grade"], focus["bore_grade"]
     say(f"{study.name}: searching the worst error pattern inside the IT{pg}/IT{bg} zones")
     search = worst_case_search(
@@ -291,7 +293,7 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
             "lost motion"
         )
         sample = focus["worst_loaded_sample"]
-        profile, bore, ring = _worst_errors(study, checkpoints, chunks, focus, sample)
+        profile, bore, ring, _ = _worst_errors(study, checkpoints, chunks, focus, sample)  # (no places under load)
         try:
             decisions["loaded"] = catalogue_view(study, profile, bore, sample, focus, ring)
         except (LoadError, RuntimeError) as error:  # the answer stands; the report says why the curve is missing
@@ -358,7 +360,7 @@ def _audit(
             rows.append(frame[frame["sample"].isin(ids)])
         found = pd.concat(rows, ignore_index=True).sort_values("sample", ignore_index=True)
         profile, bore, ring = solver_errors(study, found)
-        exact = audit.solve_exactly(study, profile, bore if bores else None, ring)
+        exact = audit.solve_exactly(study, profile, bore if bores else None, ring, placement_of(study, found))
         done = chosen.assign(
             **{m: found[m].to_numpy() for m in compared}, **{f"exact_{m}": v for m, v in exact.items()}
         )
@@ -488,11 +490,11 @@ def _gather(
 
 def _worst_errors(
     study, checkpoints: Path, chunks: list[Chunk], cell: dict, sample: int | None = None
-) -> tuple[list[float], list[float], list[float] | None]:
-    """Profile errors, bore clearance errors (with the output pins' shortfalls) and the ring
-    pins' shortfalls (None where not toleranced) of a cell's worst sample (or of
-    ``sample``), as the solvers take them (:func:`montecarlo.mc.chunks.solver_errors`),
-    read from the chunk that holds it."""
+) -> tuple[list[float], list[float], list[float] | None, Placement | None]:
+    """Profile errors, bore clearance errors (with the output pins' shortfalls), the ring
+    pins' shortfalls (None where not toleranced) and the parts' places (None: in place) of a
+    cell's worst sample (or of ``sample``), as the solvers take them
+    (:func:`montecarlo.mc.chunks.solver_errors`), read from the chunk that holds it."""
     from ..mc.sampling import BLOCK
 
     sample = cell["worst_sample"] if sample is None else sample
@@ -501,6 +503,7 @@ def _worst_errors(
             chunk.first * BLOCK <= sample < chunk.first * BLOCK + chunk.samples
         ):
             frame = pd.read_parquet(checkpoints / f"{chunk.key}.parquet", columns=["sample", *error_columns(study)])
-            profile, bore, ring = solver_errors(study, frame.loc[frame["sample"] == sample])
-            return list(profile[0]), list(bore[0]), None if ring is None else list(ring[0])
+            row = frame.loc[frame["sample"] == sample]
+            profile, bore, ring = solver_errors(study, row)
+            return list(profile[0]), list(bore[0]), None if ring is None else list(ring[0]), placement_of(study, row)
     raise KeyError(f"sample {sample} of IT{cell['profile_grade']}/IT{cell['bore_grade']} is in no chunk")
