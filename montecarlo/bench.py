@@ -700,7 +700,7 @@ def bench_places(samples: int = 2000, exact_samples: int = 16) -> dict:
         times = []
         for _ in range(3):
             start = time.perf_counter()
-            fast = solver.solve(profile[:count], bore[:count], placement=placement[:count])
+            solver.solve(profile[:count], bore[:count], placement=placement[:count])
             times.append(time.perf_counter() - start)
         rates[parallel] = count / min(times)
     solver.parallel = True

@@ -111,14 +111,18 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 (§6.7, not with a [load]): pin_position_mm (ISO 1101 zone's
                 diameter), pin_circle_fit ("js6"), eccentricity_tolerance_mm (e ± t),
                 bore_position_mm, output_pin_position_mm, bolt_circle_fit,
-                place_distribution (uniform or normal)
+                place_distribution (uniform or normal); swept beside the profile and
+                the bores (§6.8): ring_pin_grades (ring_pin_fit "h{grade}"),
+                output_pin_grades, pin_position_grades, bore_position_grades,
+                eccentricity_grades
   [load]        optional, the loaded drive: rated_torque_nm, face_width_mm, test_torque_nm
                 (default 3 % of rated), contact_law (hertz or linear),
                 contact_stiffness_n_per_mm (linear), youngs_modulus_mpa, poisson_ratio
   [limits]      fluctuation_percent [%], lost_motion_arcmin [arcmin], target_yield (0-1),
                 confidence (0-1); with a [load]: loaded_lost_motion_arcmin [arcmin],
                 loaded_te_pp_arcsec [arcsec], torsional_stiffness_nm_per_arcmin (least)
-  [cost]        profile, bore: IT grade -> relative cost
+  [cost]        profile, bore and each swept feature (ring_pin, output_pin,
+                pin_position, bore_position, eccentricity): IT grade -> relative cost
 writes <out>/<name>/: report.html, report.pdf, summary.json, samples.parquet,
 results.parquet, curves.parquet, provenance.json, study.toml; and <out>/index.html
 """
@@ -348,13 +352,26 @@ def _run(args: argparse.Namespace) -> int:
     for study in studies:
         if args.seed is not None:
             study = study.replace(seed=args.seed)
-        try:
-            result = run_study(
-                study, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
+
+        def run(one):
+            return run_study(
+                one, args.out, workers=args.workers, force=args.force, if_changed=args.if_changed,
                 chunk_samples=args.chunk_samples, progress=log.info, report=write_report, scheduler=args.scheduler,
                 solver=args.solver,
             )  # fmt: skip
-            missed += _say_answer(study, result)
+
+        try:
+            if study.sweep:  # every combination of the swept features a study of its own
+                from .run.sweep import sweep, write_sweep
+
+                def one(fixed, run=run):
+                    result = run(fixed)
+                    return result.summary, result.folder
+
+                record = sweep(study, one, log.info)
+                missed += _say_sweep(record, args.out, write_sweep(args.out, record))
+                continue
+            missed += _say_answer(study, run(study))
         except Exception as error:  # one study's failure does not stop the others
             if len(studies) == 1:
                 raise
@@ -376,6 +393,25 @@ def _compare(args: argparse.Namespace) -> int:
         print(line)
     print(f"{len(rows)} combinations -> {target}")
     return EXIT_OK
+
+
+def _say_sweep(record: dict, out: Path, path: Path) -> int:
+    """The one line of a sweep's answer; 1 without a recommendation."""
+    from .mc.study import SWEPT
+
+    chosen = record["chosen"]
+    if not chosen:
+        print(f"{record['study']}: no recommendation: {record['reason']} -> {path}")
+        return 1
+    best = chosen["recommended"]
+    swept = ", ".join(f"{SWEPT[name][0]} IT{grade}" for name, grade in chosen["grades"].items())
+    print(
+        f"{record['study']}: IT{best['profile_grade']} profile, IT{best['bore_grade']} bores, {swept}, cost "
+        f"{chosen['total_cost']:.2f} ({best['cost']:.2f} + {chosen['swept_cost']:.2f} swept), yield "
+        f"{100 * best['yield']:.1f} % (lower bound {100 * best['yield_ci_low']:.1f} %), {len(record['visits'])} of "
+        f"{record['combinations']} combinations run -> {out / chosen['run'] / 'report.html'}; the sweep: {path}"
+    )
+    return 0
 
 
 def _say_answer(study, result) -> int:
@@ -467,6 +503,11 @@ def _allowable(args: argparse.Namespace) -> int:
     from .model.tolerances import profile_zone
 
     study = load_study(args.study)
+    if study.sweep:
+        names = ", ".join(f"tolerances.{name}_grades" for name, _ in study.sweep)
+        raise AnalysisError(
+            f"{args.study}: sweeps {names}: an allowable tolerance needs one grade of each; give a copy with one grade"
+        )
     drive = study.drive
     play = [x for x in (args.lost_motion_arcmin, args.dphi_rad) if x is not None]
     if len(play) > 1:

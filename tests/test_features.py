@@ -9,7 +9,7 @@ from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.envelope import actual_curve, case_errors, tooth_envelope
 from montecarlo.model.geometry import Drive
-from montecarlo.model.kinematics import solve
+from montecarlo.model.kinematics import solve, solve_or_nan
 from montecarlo.model.loaded import Load, solve_loaded
 from montecarlo.model.places import AssemblyError, Placement
 from montecarlo.paper.reproduce import table1_drive
@@ -527,18 +527,21 @@ def _placed_cases(drive, cases, seed, pins=0.001, bores=0.001):
         (table1_drive(43), "all"),
         (table1_drive(43), "ring"),  # every pin and the eccentric: each pin's contact exact
         (table1_drive(43), "bores"),  # the ring's contacts from the tables, the bores exact
+        (table1_drive(43), "eccentric"),  # the eccentric alone moves every pin and bore
         (Drive.from_module(117, 1.0, 0.3, 1.0), "all"),  # large z1
     ],
 )
 def test_the_fast_path_takes_the_places_as_the_exact_solver_does(drive, which):
-    # On the exact solver's grid of the same spacing the two agree as they do without places
-    # (1e-6, the ring pins' test): the fast path's contacts of parts off their places are the
-    # exact solver's own; what differs is the pruning (bounded by how far each part moved), the
-    # switches and the peak searches.
+    # On the exact solver's grid of the same spacing the two agree to 1e-8 (the TE to 1e-6, as
+    # without places): the fast path's contacts of parts off their places are the exact
+    # solver's own; what differs is the pruning (bounded by how far each part moved, lobes near
+    # the tables' largest offset included), the switches and the peak searches.
     profile, bore, placement = _placed_cases(drive, 5, seed=drive.z1 + len(which))
     if which == "ring":
         placement = Placement.of(drive, 5, pin_radial=placement.pin_radial, pin_tangential=placement.pin_tangential,
                                  eccentricity_error=placement.eccentricity_error)  # fmt: skip
+    elif which == "eccentric":
+        placement = Placement.of(drive, 5, eccentricity_error=2 * placement.eccentricity_error)
     elif which == "bores":
         placement = Placement.of(
             drive, 5, bore_radial=placement.bore_radial, output_pin_radial=placement.output_pin_radial,
@@ -549,8 +552,9 @@ def test_the_fast_path_takes_the_places_as_the_exact_solver_does(drive, which):
     exact = solve(drive, profile, bore, placement=placement, angles_per_pitch=fast.angles_per_pitch)
     assert not result["exact"].any()  # the fast path's own answers
     names = ["fluctuation_percent", "te_pp_arcsec"] + (["lost_motion_arcmin"] if bore is not None else [])
-    for name in names:
-        np.testing.assert_allclose(result[name], getattr(exact, name), rtol=1e-6, err_msg=name)
+    for name in names:  # (the TE's least value is refined on an interpolant, the exact solver's its own way)
+        rtol = 1e-6 if name == "te_pp_arcsec" else 1e-8
+        np.testing.assert_allclose(result[name], getattr(exact, name), rtol=rtol, err_msg=name)
     assert np.isnan(result["dphi_rad"]).all() and np.isnan(exact.dphi_rad).all()
     # Without the places the figures differ (the test can fail).
     plain = fast.solve(profile, bore, fallback=False)
@@ -578,6 +582,26 @@ def test_the_fast_path_hands_parts_that_jam_to_the_exact_solver_and_refuses_plac
     assert np.isfinite(result["lost_motion_arcmin"][[0, 2]]).all() and not result["exact"][[0, 2]].any()
     with pytest.raises(ValueError, match="place_limit"):
         FastSolver(drive, 0.012, place_limit=0.001).solve(profile, placement=placement)
+
+
+def test_the_fast_path_hands_parts_that_may_not_fit_to_the_exact_solver():
+    # A pin 2 µm in against profile offsets of 1 to 4 µm, and bores moved ±0.1 mm on along the
+    # bolt circle in turn: the exact solver refuses both (no figures, the sample fails every
+    # limit); the fast path must not answer them itself (it once gave a negative lost motion).
+    drive = table1_drive(43)
+    rng = np.random.default_rng(2)
+    profile = rng.uniform(0.001, 0.004, (2, drive.z1))
+    bore = np.full((2, drive.output.output_pins), 0.006)
+    radial = np.zeros((2, drive.ring_pins))
+    radial[0, 5] = -0.002
+    tangential = np.zeros((2, drive.output.output_pins))
+    tangential[1] = 0.1 * (-1.0) ** np.arange(drive.output.output_pins)
+    placement = Placement.of(drive, 2, pin_radial=radial, bore_tangential=tangential)
+    fast = FastSolver(drive, 0.012, bore_limit=0.008, place_limit=0.002, bore_place_limit=0.2)
+    result = fast.solve(profile, bore, placement=placement)
+    exact = solve_or_nan(drive, profile, bore, ["lost_motion_arcmin"], placement=placement)
+    assert not exact["solved"].any()
+    assert result["exact"].all() and np.isnan(result["lost_motion_arcmin"]).all()
 
 
 PLACED = """
@@ -627,8 +651,8 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
     for name in ("profile_error_mm", "bore_error_mm"):  # the places come from a stream of their own
         np.testing.assert_array_equal(np.stack(before[name]), np.stack(after[name]), err_msg=name)
     assert "pin_radial_mm" not in before and info["fallback"] == 0
-    # Each part inside its zone: a position zone's disc, a circle's class (js5 at 51 and 30 mm:
-    # ±6.5 and ±4.5 µm on the diameter), the eccentric's ±1 µm.
+    # Each part inside its zone: a position zone's disc, a circle's class (js5 at 52 and 30 mm:
+    # ±6.5 and ±4.5 µm on the diameter), the eccentric's ±1 µm; and reaching its edges.
     for radial, tangential, zone in (("pin_radial_mm", "pin_tangential_mm", 0.006),
                                      ("bore_radial_mm", "bore_tangential_mm", 0.004),
                                      ("output_pin_radial_mm", "output_pin_tangential_mm", 0.004)):  # fmt: skip
@@ -640,8 +664,8 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
         assert abs(square.mean() - 0.5) < 4 * square.std() / np.sqrt(square.size)
     circle, bolt, shift = (after[name].to_numpy() for name in ("pin_circle_error_mm", "bolt_circle_error_mm",
                                                                 "eccentricity_error_mm"))  # fmt: skip
-    assert np.abs(circle).max() <= 0.00325 and np.abs(bolt).max() <= 0.00225 and np.abs(shift).max() <= 0.001
-    assert circle.std() > 0 and bolt.std() > 0 and shift.std() > 0
+    for values, edge in ((circle, 0.00325), (bolt, 0.00225), (shift, 0.001)):
+        assert 0.95 * edge < np.abs(values).max() <= edge
     # The figures are the exact solver's of each sample's parts where they sit.
     rows = after.iloc[:4]
     profile, bore, ring = solver_errors(placed, rows)
@@ -661,9 +685,16 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
     [
         # A pin 3 µm in, the pin circle 3.25 µm and the eccentric 1 µm: 7.25 µm, beyond 5 µm.
         ("profile_modification_mm = 0.008", "profile_modification_mm = 0.005",
-         "tolerances.pin_position_mm: a ring pin can come 7.25 µm nearer the disc's centre"),
+         "tolerances.pin_circle_fit: a ring pin can come 7.25 µm nearer the disc's centre"),
         ("bore_diameter_mm = 9.44", "bore_diameter_mm = 9.40",
-         "tolerances.bore_position_mm: bores, output pins and the eccentric can sit 7.25 µm off"),
+         "tolerances.bolt_circle_fit: bores, output pins and the eccentric can sit 7.25 µm off"),
+        ("bore_diameter_mm = 9.44", "bore_diameter_mm = 9.40", "a bore_diameter_mm of at least 9.4145"),
+        # The part that takes most of the room is the one named: here the eccentric's 4 µm.
+        ("eccentricity_tolerance_mm = 0.001", "eccentricity_tolerance_mm = 0.004",
+         "tolerances.eccentricity_tolerance_mm: a ring pin can come 10.25 µm nearer"),
+        ("pin_position_mm = 0.006", "pin_position_mm = 0.9", "tolerances.pin_position_mm: with the profile zone"),
+        ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "normal"\ncp = 1e300',
+         "tolerances.cp: must lie between 0.1 and 10 for normal places"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "worst"',
          "tolerances.place_distribution: must be uniform or normal"),
         ("pin_position_mm = 0.006", "pin_position_mm = -0.001", "tolerances.pin_position_mm: must not be negative"),
@@ -678,3 +709,23 @@ def test_a_study_with_places_it_has_no_room_for_is_refused(tmp_path, old, new, m
     with pytest.raises(StudyError) as caught:
         _placed_study(tmp_path, [(old, new)], "x.toml")
     assert message in str(caught.value) and len(str(caught.value).splitlines()) == 1
+
+
+def test_normal_places_are_a_circular_normal_cut_at_the_zone(tmp_path):
+    # σ = (t/2)/(3 cp); cut at t/2 the mean square distance is 2σ² − (t/2)² q/(1 − q), q = exp(−(t/2)²/2σ²).
+    from montecarlo.mc.placing import places_from_uniform, variates
+
+    study = _placed_study(
+        tmp_path, [('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "normal"')]
+    )
+    assert study.place_distribution.kind == "normal" and study.place_distribution.cpk is None
+    u = np.random.default_rng(4).random((4000, variates(study)))
+    places = places_from_uniform(study, u)
+    distance = np.hypot(places["pin_radial_mm"], places["pin_tangential_mm"]).ravel()
+    edge, sigma = 0.003, 0.003 / 3
+    q = np.exp(-(edge**2) / (2 * sigma**2))
+    expected = 2 * sigma**2 - edge**2 * q / (1 - q)
+    assert distance.max() <= edge
+    assert abs((distance**2).mean() - expected) < 4 * (distance**2).std() / np.sqrt(distance.size)
+    shift = places["eccentricity_error_mm"]
+    assert abs(shift.mean()) < 4 * shift.std() / np.sqrt(shift.size)  # centred

@@ -16,7 +16,7 @@ from statsmodels.stats.proportion import proportion_confint
 
 from ..errors import AnalysisError, InputError
 from ..model.geometry import Drive
-from ..model.kinematics import max_profile_error, solve
+from ..model.kinematics import max_profile_error, solve, solve_or_nan
 from ..model.tolerances import bore_zone, profile_zone
 from .surfaces import fit_backlash_surface, fit_lost_motion_surface, uniform_grid
 
@@ -314,13 +314,15 @@ def allowable_for_yield(
         rows = np.arange(min(20, samples))
         pz, bz = (fixed_zone, grade_zone) if feature == "bore" else (grade_zone, fixed_zone)
         fast = metrics(grade_zone)
-        exact = solve(
+        # A sample whose parts off their places do not fit has no exact figures (NaN), as a run's.
+        exact = solve_or_nan(
             drive, floor_of(pz) + pz * unit.profile[rows], clearance_of(bz, rows),
-            ring_error=ring_of(rows), placement=None if placement is None else placement[rows],
+            ("fluctuation_percent", "lost_motion_arcmin"), ring_of(rows),
+            None if placement is None else placement[rows],
         )  # fmt: skip
         gaps = {}
         for name in ("fluctuation_percent", "lost_motion_arcmin"):
-            difference = relative_difference(fast[name][rows], getattr(exact, name))
+            difference = relative_difference(fast[name][rows], exact[name])
             gaps[name] = float(np.nanmax(difference, initial=0.0))
         confirmation = {"samples": int(rows.size), "largest_relative_difference": gaps}
     return Allowable(

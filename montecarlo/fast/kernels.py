@@ -79,9 +79,11 @@ TERMS = 9  # coefficients of each polynomial (its degree plus one)
 RATE, CURVATURE = ROTATION + TERMS, ROTATION + 2 * TERMS
 
 # Status of a sample (the kernel's last output column).
-OK, NO_CARRIER, UNTRUSTED, JUMP, HIDDEN, OVERFLOW = 0, 1, 2, 3, 4, 5
+OK, NO_CARRIER, UNTRUSTED, JUMP, HIDDEN, OVERFLOW, CROWDED = 0, 1, 2, 3, 4, 5, 6
 STATUS = {NO_CARRIER: "no carrier", UNTRUSTED: "untrusted carrier", JUMP: "switch did not settle",
-          HIDDEN: "nested carriers", OVERFLOW: "too many switches"}  # fmt: skip
+          HIDDEN: "nested carriers", OVERFLOW: "too many switches",
+          CROWDED: "parts off their places may not fit"}  # fmt: skip
+ROOM = 1e-9  # [rad] a play this far below zero is round-off (montecarlo.model.places.ROOM); further, parts jam
 
 
 # The sample a kernel works on (``delta`` below), one array: row k < N ring pin k, the
@@ -312,7 +314,8 @@ def _interpolable(contacts, d, a, k, delta, h, z1):
         return False
     pin = int(contacts[d, a, k, PIN])
     # A pin off its place by up to w meets the designed contact's offset within δ ± w: its
-    # branch point is no nearer than the nearest of those.
+    # branch point taken at the nearer (a tangential place also shifts the pin's phase, by
+    # w/R, a fraction of a step: measured, 1e-11 rad on the interpolant).
     offset = max(delta[pin, int(contacts[d, a, k, LOBE])] - delta[pin, delta.shape[1] - TRAILING + PLACE_BOUND], 0.0)
     square = contacts[d, a, k, ALPHA] + beta * offset
     limit = ROOT_STEPS * h / z1
@@ -478,7 +481,7 @@ def _block_bounds(entities, entity_count, bounds, d, b, levels, lower):
 def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, candidates, first, last):
     """Carrier slot, its ``μ``, ``x`` and ``dμ/dφ1`` at the grid points of block ``b`` (its
     points ``first .. last``: ``FIRST, LAST`` for all); status. ``lower`` and ``candidates``
-    are scratch, of at least one and two entries an entity."""
+    are scratch, of at least three and two entries an entity."""
     contacts, entities, entity_count, bounds = tables.contacts, tables.entities, tables.entity_count, tables.bounds
     count, steps = int(tables.grid[1]), int(tables.grid[3])
     upper = _block_bounds(entities, entity_count, bounds, d, b, levels, lower)
@@ -488,7 +491,7 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             candidates[n] = e
             n += 1
     start = b * steps
-    h = tables.grid[0]
+    h, limit = tables.grid[0], tables.grid[4]
     bound = delta.shape[1] - TRAILING + PLACE_BOUND
     for i in range(first, (steps if last < 0 else last) + 1):
         a = start + i
@@ -512,9 +515,11 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
                     if delta[pin, lobe] >= w:
                         low = _tabulated(contacts, d, a, k, delta[pin, lobe] - w)[0]
                         low = -np.inf if low == np.inf else low - (1e-15 + MARGIN * abs(low))
-                    high = _tabulated(contacts, d, a, k, delta[pin, lobe] + w)[0]
-                    high += 1e-15 + MARGIN * abs(high)
-                lower[moved], lower[n + moved] = low, 0.5 * (low + high)  # and its middle, the likeliest first
+                    if delta[pin, lobe] + w <= limit:  # (beyond the tables' offsets, no bound)
+                        high = _tabulated(contacts, d, a, k, delta[pin, lobe] + w)[0]
+                        high += 1e-15 + MARGIN * abs(high)
+                # Its lower bound, its middle (the likeliest first) and its upper bound.
+                lower[moved], lower[n + moved], lower[2 * n + moved] = low, 0.5 * (low + high), high
                 candidates[n + moved] = c
                 moved += 1
                 ceiling = min(ceiling, high)
@@ -530,15 +535,18 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             for j in range(1, moved):
                 if lower[n + j] < lower[n + m]:
                     m = j
-            low, c = lower[m], candidates[n + m]
+            low, high, c = lower[m], lower[2 * n + m], candidates[n + m]
             moved -= 1
-            lower[m], lower[n + m], candidates[n + m] = lower[moved], lower[n + moved], candidates[n + moved]
+            lower[m], lower[n + m], lower[2 * n + m] = lower[moved], lower[n + moved], lower[2 * n + moved]
+            candidates[n + m] = candidates[n + moved]
             if low > ceiling:
                 continue
             e = candidates[c]
             k = entities[d, b, e, 2 + i]
             pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
             mu, rate, exists, _, met = _placed_contact(delta, d, (a - 0.5) * h, pin, np.nan)
+            if high < np.inf and not (exists and met == lobe):
+                return UNTRUSTED  # its upper bound, which may have screened out others, held for no contact
             if exists and mu < best:  # trusted on the tables' lobe only
                 best, best_slot, best_x, best_v, best_rate = mu, k, 1.0 if met == lobe else 0.0, 0.0, rate
                 ceiling = min(ceiling, best)
@@ -694,7 +702,7 @@ def _lag(tables, delta, levels, value, slot, hidden, xs, switch_angle, switch_va
     count, blocks = int(tables.grid[1]), int(tables.grid[2])
     z1 = tables.geometry[0]
     rates = np.empty(count)
-    lower = np.empty(2 * tables.entities.shape[2])
+    lower = np.empty(3 * tables.entities.shape[2])
     candidates = np.empty(2 * tables.entities.shape[2], np.int64)
     for b in range(blocks):
         status = _envelope_block(tables, LAG, b, delta, levels, value, slot, xs, rates, lower, candidates, FIRST, LAST)
@@ -923,6 +931,8 @@ def _refine_play(tables, bore_bounds, delta, reach, slots, hidden, levels, prune
         lo, hi, c, e, fc, fe, left = roots.golden_step(lo, hi, c, e, fc, fe)
         new = c if left else e
         value = _play_cached(geometry, bore_angles, cache, base, h, new, delta, reach, plus, n_plus, minus, n_minus)
+        if math.isnan(value):
+            return np.nan
         if left:
             fc = value
         else:
@@ -1071,7 +1081,7 @@ def _lost_motion(
         levels[j, 1] = min(math.ceil(min(max(high, 0.0), float(LEVELS))), LEVELS)
     plus, minus = np.empty(2 * n_bores, np.int64), np.empty(2 * n_bores, np.int64)
     next_plus, next_minus = np.empty(n_bores, np.int64), np.empty(n_bores, np.int64)
-    lower = np.empty(2 * entities.shape[2])
+    lower = np.empty(3 * entities.shape[2])
     candidates = np.empty(2 * entities.shape[2], np.int64)
 
     # Bounds per block.
@@ -1131,6 +1141,8 @@ def _lost_motion(
                 )
                 if math.isnan(play[a]):
                     return JUMP, np.nan
+                if play[a] < -ROOM:  # no output angle fits every bore: parts off their places jam
+                    return CROWDED, np.nan
                 best = max(best, play[a])
         for a in (b * steps - 1, (b + 1) * steps + 1):  # one beyond either end, for the peaks' neighbours
             if 1 <= a < count - 1 and math.isnan(play[a]):
@@ -1141,6 +1153,8 @@ def _lost_motion(
                 )
                 if math.isnan(play[a]):
                     return JUMP, np.nan
+                if play[a] < -ROOM:
+                    return CROWDED, np.nan
                 best = max(best, play[a])
         for phi in (0.0, TURN):
             if min(max(math.floor(phi / h + 0.5), 0) // steps, blocks - 1) == b:
@@ -1375,6 +1389,27 @@ def _sample(tables, delta, ring, places, s, work):
     return True
 
 
+@njit(cache=True)
+def _room(work, n, z, clearance, with_bores):
+    """Whether parts off their places surely fit (else the exact solver judges them): every
+    pin's offset on every lobe at least how far it moved relative to the disc's centre (its
+    signed distance to the pin-centre curve then stays ≥ 0 with the disc at nominal, so the
+    lag limit is not below the lead); every moved bore's clearance at least how far it, its pin
+    and the eccentric moved (the disc at nominal then fits every pin)."""
+    bound = work.shape[1] - TRAILING + PLACE_BOUND
+    for k in range(n):
+        w = work[k, bound]
+        if w > 0.0:
+            for j in range(z):
+                if work[k, j] < w:
+                    return False
+    if with_bores:
+        for j in range(clearance.size):
+            if work[n + j, BORE_BOUND] > clearance[j]:
+                return False
+    return True
+
+
 @njit(cache=True, nogil=True)
 def solve_range(tables, bore_tables, delta, ring, places, clearance, with_bores, out, first, last):
     """Figures of samples ``first .. last − 1`` into their rows of ``out`` ``(S, 7)``: ratio
@@ -1399,6 +1434,9 @@ def solve_range(tables, bore_tables, delta, ring, places, clearance, with_bores,
     hidden = np.empty((2, count, HIDDEN_PINS), np.int64)
     for s in range(first, last):
         placed = _sample(tables, delta, ring, places, s, lobe_error)
+        if placed and not _room(lobe_error, n, z, clearance[s], with_bores):
+            out[s, 6] = CROWDED
+            continue
         hidden[:] = -1
         _lobe_levels(lobe_error, tables.grid[4], tables.pairs, levels)
         status, deviation, lag_switches, peak = _lag(

@@ -155,8 +155,8 @@ class FastSolver:
     ):
         if not profile_limit > 0:
             raise ValueError("profile_limit must be positive")
-        if not place_limit >= 0:
-            raise ValueError("place_limit must be non-negative")
+        if not (place_limit >= 0 and bore_place_limit >= 0):
+            raise ValueError("place_limit and bore_place_limit must be non-negative")
         self.drive = drive
         self.profile_limit = float(profile_limit)
         self.place_limit = float(place_limit)
@@ -525,11 +525,13 @@ class FastSolver:
         if bores:
             # A bore, its pin or the eccentric off their places by D in all: its range lies
             # between the designed bore's with D less and D more clearance (the kernels' bounds).
-            # The tables' range is the solver's own (bore_limit, bore_place_limit) unless a
-            # sample needs more: the same tables, and so the same figures, in every worker.
+            # The tables' range is the solver's own, from the designed clearance less what parts
+            # off their places can take to the largest error and that (bore_limit,
+            # bore_place_limit): the same tables, and so the same figures, in every worker. A
+            # sample outside has every bore checked everywhere; above, the range grows.
             designed = drive.designed_bore_clearance
-            low = min(float((clearance - moved).min(initial=np.inf)), designed - self.bore_place_limit)
-            high = max(float((clearance + moved).max(initial=0.0)), self.bore_limit + designed)
+            low = designed - self.bore_place_limit
+            high = max(float((clearance + moved).max(initial=0.0)), designed + self.bore_limit + self.bore_place_limit)
             covered = self._bores_range
             if self._bores is None or low < covered[0] or high > covered[1]:
                 self._bores_range = (

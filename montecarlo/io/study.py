@@ -16,14 +16,16 @@ and what is wrong. Tables and keys::
                   "centred" on it: material added or removed, ±δ_max/2); the parts' places
                   (docs/model.md §6.7): pin_position_mm, pin_circle_fit,
                   eccentricity_tolerance_mm, bore_position_mm, output_pin_position_mm,
-                  bolt_circle_fit, place_distribution
+                  bolt_circle_fit, place_distribution; swept beside the profile and the
+                  bores (§6.8): ring_pin_grades, output_pin_grades, pin_position_grades,
+                  bore_position_grades, eccentricity_grades
     [load]        rated_torque_nm, face_width_mm, test_torque_nm, contact_law,
                   contact_stiffness_n_per_mm, youngs_modulus_mpa, poisson_ratio (optional:
                   the loaded drive, docs/model.md §8)
     [limits]      fluctuation_percent, lost_motion_arcmin, target_yield, confidence;
                   with a [load]: loaded_lost_motion_arcmin, loaded_te_pp_arcsec (largest
                   values), torsional_stiffness_nm_per_arcmin (the least)
-    [cost]        profile (grade -> relative cost), bore (grade -> relative cost)
+    [cost]        profile, bore and each swept feature (grade -> relative cost)
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from pathlib import Path
 
 from ..errors import StudyError
 from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
-from ..mc.study import MAX_COST, MAX_SAMPLES, Limits, Study, default_cost, samples_problem
+from ..mc.study import MAX_COST, MAX_SAMPLES, SWEPT, Limits, Study, default_cost, samples_problem
 from ..model.fits import limit_deviations, parse_class
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
@@ -61,14 +63,14 @@ KEYS = {
     "tolerances": {
         "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
         "empirical_profile", "empirical_bore", "sampling", "bore_fit", "output_pin_fit", "ring_pin_fit",
-        "pin_distribution", "profile_zone", *PLACE_KEYS,
+        "pin_distribution", "profile_zone", *PLACE_KEYS, *(f"{name}_grades" for name in SWEPT),
     },
     "load": set(LOAD_KEYS),
     "limits": {
         "fluctuation_percent", "lost_motion_arcmin", "target_yield", "confidence", "loaded_lost_motion_arcmin",
         "torsional_stiffness_nm_per_arcmin", "loaded_te_pp_arcsec",
     },
-    "cost": {"profile", "bore"},
+    "cost": {"profile", "bore", *SWEPT},
 }  # fmt: skip
 LOADED_LIMITS = ("loaded_lost_motion_arcmin", "torsional_stiffness_nm_per_arcmin", "loaded_te_pp_arcsec")
 _REQUIRED = {"study": ("name", "seed", "samples"), "drive": ("z1",), "tolerances": ("profile_grades",)}
@@ -336,6 +338,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         reader, tol, "pin_distribution", "", path, common if common != "empirical" else "uniform"
     )
     places = _places(reader, tol, drive, path, common)
+    sweep, sweep_cost = _sweep(reader, tol, cost, drive, places)
     study = Study(
         path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
@@ -344,16 +347,66 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         bore_cost=bore_cost, load=load,
         sampling=sampling, overrides=tuple(overrides), until_decided=until_decided, max_samples=max_samples,
         bore_fit=bore_letter, output_pin_fit=output_pin_fit, ring_pin_fit=ring_pin_fit,
-        pin_distribution=pin_distribution, profile_centred=placement == "centred", **places,
+        pin_distribution=pin_distribution, profile_centred=placement == "centred", **places, sweep=sweep,
+        sweep_cost=sweep_cost,
     )  # fmt: skip
-    _check_fits(reader, study)
-    _check_places(reader, study)
+    for grades in _extremes(study):  # each swept grade with the others at their coarsest
+        fixed = study.at(grades) if grades else study
+        if len(fixed.name) > 64:
+            raise reader.fail("study.name", f"is too long for the sweep's run folders ({fixed.name!r}): shorten it")
+        try:
+            _check_fits(reader, fixed)
+            _check_places(reader, fixed)
+        except StudyError as error:
+            if not grades:
+                raise
+            where = ", ".join(f"{name}_grades IT{grade}" for name, grade in grades.items())
+            raise StudyError(f"{error} (with the swept {where})") from None
     return study
+
+
+def _sweep(reader: _Reader, tol: dict, cost: dict, drive: Drive, places: dict) -> tuple[tuple, dict]:
+    """The features swept beside the profile and the bores (``<feature>_grades``,
+    docs/model.md §6.8), in :data:`SWEPT`'s order, and their costs per grade."""
+    sweep, costs = [], {}
+    for name in SWEPT:
+        key = f"{name}_grades"
+        fit = tol.get(f"{name}_fit") if name in ("ring_pin", "output_pin") else None
+        if key not in tol:
+            if isinstance(fit, str) and "{grade}" in fit:
+                raise reader.fail(f"tolerances.{name}_fit", f"{fit!r} sweeps a grade: give tolerances.{key}")
+            if name in cost:
+                raise reader.fail(f"cost.{name}", f"prices a feature the study does not sweep: give tolerances.{key}")
+            continue
+        grades = reader.grades(tol, "tolerances", key)
+        if name in ("ring_pin", "output_pin") and not (isinstance(fit, str) and fit.strip().endswith("{grade}")):
+            example = "h{grade}" if name == "ring_pin" else "g{grade}"
+            raise reader.fail(f"tolerances.{key}", f'needs tolerances.{name}_fit with a letter and "{{grade}}", e.g. '
+                                                   f'"{example}"')  # fmt: skip
+        fixed = {"pin_position": "pin_position_mm", "eccentricity": "eccentricity_tolerance_mm",
+                 "bore_position": "bore_position_mm"}.get(name)  # fmt: skip
+        if fixed in tol:
+            raise reader.fail(f"tolerances.{key}", f"and tolerances.{fixed} both give the zone: give one")
+        if name in ("output_pin", "bore_position") and drive.output is None:
+            raise reader.fail(f"tolerances.{key}", "needs the output mechanism in [drive] (output_pins, ...)")
+        sweep.append((name, grades))
+        costs[name] = _costs(reader, cost, name, grades)
+    return tuple(sweep), costs
+
+
+def _extremes(study: Study) -> list[dict[str, int]]:
+    """Each swept grade of each swept feature, the other swept features at their coarsest
+    (where the room runs out first): the combinations a study's checks try."""
+    coarsest = {name: max(grades) for name, grades in study.sweep}
+    if not coarsest:
+        return [{}]
+    return [{**coarsest, name: grade} for name, grades in study.sweep for grade in grades]
 
 
 def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object) -> dict:
     """The parts' places of ``[tolerances]`` (:data:`PLACE_KEYS`) as :class:`Study` fields."""
-    given = [key for key in PLACE_KEYS if key in tol]
+    given = [key for key in (*PLACE_KEYS, "pin_position_grades", "eccentricity_grades", "bore_position_grades")
+             if key in tol]  # fmt: skip
     for key in ("bore_position_mm", "output_pin_position_mm", "bolt_circle_fit"):
         if key in tol and drive.output is None:
             raise reader.fail(f"tolerances.{key}", "needs the output mechanism in [drive] (output_pins, ...)")
@@ -386,19 +439,23 @@ def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object
                 f"must be uniform or normal (a place has no one worst end, and measured places are not read yet), "
                 f"got {kind!r}",
             )
-        places["place_distribution"] = _distribution(reader, {**tol, "place_distribution": kind},
-                                                     "place_distribution", "", path)  # fmt: skip
+        # Centred: a place has no cautious side for cpk to lean to.
+        spread = _distribution(reader, {**tol, "place_distribution": kind}, "place_distribution", "", path)
+        if spread.kind == "normal" and not 0.1 <= spread.cp <= 10.0:
+            raise reader.fail("tolerances.cp", f"must lie between 0.1 and 10 for normal places, got {spread.cp:g}")
+        places["place_distribution"] = Distribution(spread.kind, spread.cp)
     return places
 
 
 def _check_places(reader: _Reader, study: Study) -> None:
-    """The parts' places against what the drive leaves room for: no ring pin standing into
-    a disc, no output pin jammed in its bore, nothing the loaded drive's fast path lacks."""
+    """The parts' places against what the drive leaves room for: nothing large against the
+    eccentricity, no ring pin standing into a disc, no output pin jammed in its bore, nothing
+    the loaded drive's fast path lacks. A refusal names the part that takes most of the room."""
     if not study.places_toleranced:
         return
     drive = study.drive
-    key = next(f"tolerances.{k}" for k in PLACE_KEYS if k in _given(study))
     if study.load is not None:
+        key = next(f"tolerances.{k}" for k in PLACE_KEYS if k in _given(study))
         raise reader.fail(key, "parts off their places are not in the loaded drive's fast path yet: leave out the "
                                "[load] table, or the places")  # fmt: skip
     for fit, diameter, name in ((study.pin_circle_fit, 2 * drive.pin_circle_radius, "pin_circle_fit"),
@@ -410,35 +467,41 @@ def _check_places(reader: _Reader, study: Study) -> None:
             limit_deviations(fit, diameter)
         except ToleranceError as error:
             raise reader.fail(f"tolerances.{name}", f"{error} (the circle's diameter, {diameter:g} mm)") from None
+    ring = {"pin_position_mm": study.pin_position / 2, "pin_circle_fit": max(map(abs, study.pin_circle_range)),
+            "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
+    if study.profile_limit + study.place_limit >= max_profile_error(drive):
+        reach = 1000 * (study.profile_limit + study.place_limit)
+        raise reader.fail(
+            f"tolerances.{max(ring, key=ring.get)}", f"with the profile zone, a ring pin can meet {reach:g} µm of "
+            f"offset, not small against the eccentricity {drive.eccentricity:g} mm (the model needs less than half "
+            "of it)",
+        )  # fmt: skip
     # A pin can come in by its own zone's radius, the pin circle's smallest and the eccentric
     # longer by its tolerance; the least offset a pin meets on a lobe must take that.
-    inward = study.pin_position / 2 + max(-study.pin_circle_range[0], 0.0) + study.eccentricity_tolerance
+    inward = {**ring, "pin_circle_fit": max(-study.pin_circle_range[0], 0.0)}
     room = min(study.profile_floor(g) for g in study.profile_grades) + study.ring_pin_range[0]
-    if inward > room + 1e-12:
-        name = "pin_position_mm" if study.pin_position else "pin_circle_fit" if study.pin_circle_fit else (
-            "eccentricity_tolerance_mm")  # fmt: skip
+    if sum(inward.values()) > room + 1e-12:
+        need = study.profile_modification + sum(inward.values()) - room
         raise reader.fail(
-            f"tolerances.{name}",
-            f"a ring pin can come {inward * 1000:g} µm nearer the disc's centre (its position, the pin circle and the "
-            f"eccentric together), more than the least profile offset, {room * 1000:g} µm: it would stand into the "
-            f"disc; a designed profile_modification_mm of at least {study.profile_modification + inward - room:.6g} "
-            "makes room",
+            f"tolerances.{max(inward, key=inward.get)}",
+            f"a ring pin can come {sum(inward.values()) * 1000:g} µm nearer the disc's centre (its position, the pin "
+            f"circle and the eccentric together), more than the least profile offset, {room * 1000:g} µm: it would "
+            f"stand into the disc; a designed profile_modification_mm of at least {need:.6g} makes room",
         )
-    if study.place_limit >= max_profile_error(drive):
-        raise reader.fail(key, f"a ring pin can sit {study.place_limit * 1000:g} µm off its place, not small against "
-                               f"the eccentricity {drive.eccentricity:g} mm")  # fmt: skip
     if drive.output is None or (not study.bore_places and not study.eccentricity_tolerance):
         return
     least = drive.designed_bore_clearance + min(study.bore_offset(g) for g in study.bore_grades)
     least += study.output_pin_range[0]
     if study.bore_place_limit > least + 1e-12:
-        keys = ("bore_position_mm", "output_pin_position_mm", "bolt_circle_fit")
-        name = next((k for k in keys if k in _given(study)), "eccentricity_tolerance_mm")
+        bores = {"bore_position_mm": study.bore_position / 2, "output_pin_position_mm": study.output_pin_position / 2,
+                 "bolt_circle_fit": max(map(abs, study.bolt_circle_range)),
+                 "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
+        wider = drive.output.bore_diameter + 2 * (study.bore_place_limit - least)
         raise reader.fail(
-            f"tolerances.{name}",
+            f"tolerances.{max(bores, key=bores.get)}",
             f"bores, output pins and the eccentric can sit {study.bore_place_limit * 1000:g} µm off their places in "
             f"all, more than the bores' least radial clearance, {least * 1000:g} µm: a pin could jam in its bore; "
-            "choose a looser bore fit or a tighter position",
+            f"a bore_diameter_mm of at least {wider:.6g} (or a looser fit, or tighter places) makes room",
         )
 
 
@@ -481,6 +544,15 @@ def _pin_fit(reader: _Reader, table: dict, key: str) -> str | None:
     if key not in table:
         return None
     text = table[key]
+    if isinstance(text, str) and text.strip().endswith("{grade}"):  # swept: <key>_grades gives the grades
+        letter = text.strip()[: -len("{grade}")]
+        try:
+            tc = parse_class(letter + "7")
+        except ToleranceError as error:
+            raise reader.fail(f"tolerances.{key}", str(error).replace(repr(letter + "7"), repr(text))) from None
+        if tc.kind != "shaft":
+            raise reader.fail(f"tolerances.{key}", f"{text!r} is a hole's class: a pin is a shaft (lower case, 'g6')")
+        return f"{tc.letter}{{grade}}"
     try:
         tc = parse_class(text)
     except ToleranceError as error:

@@ -5,14 +5,14 @@ costs (read from a file by :mod:`montecarlo.io.study`).
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import StudyError
 from ..model.fits import limit_deviations
 from ..model.geometry import Drive
 from ..model.loaded import Load
-from ..model.tolerances import bore_zone, grade_name, profile_zone
+from ..model.tolerances import bore_zone, grade_name, profile_zone, standard_tolerance
 from .sampling import BLOCK, Distribution
 
 MAX_SAMPLES = 10_000_000
@@ -32,6 +32,16 @@ def default_cost(grade: int | str) -> float:
     value = {"01": -1.0, "0": 0.0}.get(number)
     return 2.0 ** ((9.0 - (float(number) if value is None else value)) / 2.0)
 
+
+SWEPT = {
+    "ring_pin": ("ring-pin diameter", "rp"),
+    "output_pin": ("output-pin diameter", "op"),
+    "pin_position": ("ring-pin position", "pp"),
+    "eccentricity": ("eccentricity", "ec"),
+    "bore_position": ("bore position", "bp"),
+}
+"""Features a study may sweep beside the profile and the bores (``<feature>_grades``,
+docs/model.md §6.8): what each is called, and its tag in a run folder's name."""
 
 MINIMUM_LIMITS = frozenset({"torsional_stiffness_nm_per_arcmin"})
 """Figures whose limit is a least value (a drive passes at or above it); every other limit is
@@ -107,6 +117,10 @@ class Study:
     output_pin_position: float = 0.0  # diameter of each output pin's position zone on the flange [mm]
     bolt_circle_fit: str | None = None  # ISO 286 class of the output pins' bolt-circle diameter (one per flange)
     place_distribution: Distribution = UNIFORM  # of the places over their zones
+    # Features swept beside the profile and the bores (docs/model.md §6.8): (feature, grades)
+    # in SWEPT's order, and each one's cost per grade; a swept pin's fit holds "{grade}".
+    sweep: tuple[tuple[str, tuple[int, ...]], ...] = ()
+    sweep_cost: dict[str, dict[int, float]] = field(default_factory=dict)
 
     @property
     def digest(self) -> str:
@@ -228,6 +242,38 @@ class Study:
 
     def cost(self, profile_grade: int, bore_grade: int) -> float:
         return self.profile_cost[profile_grade] + self.bore_cost[bore_grade]
+
+    def at(self, grades: dict[str, int]) -> Study:
+        """The study with each swept feature at ``grades`` (all of :attr:`sweep`): a study of
+        its own, named ``<name>-<tag><grade>..``, whose identity records the grades. A swept
+        position or eccentricity takes the ISO 286-1 standard tolerance of its size: the pin
+        circle's diameter, the bolt circle's, the eccentricity ``e ± IT/2``."""
+        if set(grades) != {name for name, _ in self.sweep}:
+            raise ValueError(f"give a grade for every swept feature: {[name for name, _ in self.sweep]}")
+        drive = self.drive
+        changes: dict = {}
+        for name, grade in grades.items():
+            if name in ("ring_pin", "output_pin"):
+                fit = getattr(self, f"{name}_fit")
+                changes[f"{name}_fit"] = fit.replace("{grade}", str(grade))
+            elif name == "pin_position":
+                changes["pin_position"] = standard_tolerance(grade, 2 * drive.pin_circle_radius)
+            elif name == "eccentricity":
+                changes["eccentricity_tolerance"] = standard_tolerance(grade, drive.eccentricity) / 2
+            else:
+                changes["bore_position"] = standard_tolerance(grade, drive.output.bolt_circle_diameter)
+        label = ", ".join(f"{SWEPT[name][0]} IT{grade}" for name, grade in grades.items())
+        return self.replace(
+            name=self.name + "".join(f"-{SWEPT[name][1]}{grade}" for name, grade in grades.items()),
+            title=f"{self.title} ({label})",
+            overrides=(*self.overrides, *(f"sweep.{name}_grade={grade}" for name, grade in grades.items())),
+            sweep=(),
+            **changes,
+        )
+
+    def sweep_cost_of(self, grades: dict[str, int]) -> float:
+        """The relative cost of the swept features at ``grades``."""
+        return sum(self.sweep_cost[name][grade] for name, grade in grades.items())
 
     def replace(self, **changes) -> Study:
         from dataclasses import replace

@@ -51,6 +51,11 @@ def _settings(summary: dict) -> dict[str, object]:
     for key in ("bore", "ring_pin", "output_pin"):  # the classes, one line each
         flat[f"tolerances.fits.{key}"] = fits.get(key, "H{grade}" if key == "bore" else None)
     flat["tolerances.fits.pin_distribution"] = fits.get("pin_distribution", {}).get("kind")
+    places = tolerances.get("places", {})  # the parts' places, one line each (absent: every part in place)
+    for key in ("pin_position_mm", "pin_circle_fit", "eccentricity_tolerance_mm", "bore_position_mm",
+                "output_pin_position_mm", "bolt_circle_fit"):  # fmt: skip
+        flat[f"tolerances.{key}"] = places.get(key)
+    flat["tolerances.place_distribution"] = places.get("distribution", {}).get("kind")
     if "cost" in tolerances:
         flat["cost"] = tolerances["cost"]
     flat.update({f"drive.{k}": v for k, v in summary.get("drive", {}).items()})

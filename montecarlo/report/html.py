@@ -219,6 +219,11 @@ def write_report(folder: Path) -> None:
     write_pdf(html, folder / "report.pdf")
 
 
+def write_sweep_page(path: Path, record: dict, labels: dict[str, str]) -> None:
+    """A sweep's page (:mod:`montecarlo.run.sweep`): every combination run, the chosen one."""
+    write_text(path, _environment().get_template("sweep.html").render(record=record, labels=labels))
+
+
 def write_index(out: Path) -> None:
     """``<out>/index.html``: every run folder with its date, answer, yield and status."""
     runs = []
@@ -248,4 +253,14 @@ def write_index(out: Path) -> None:
         if (folder / "report.html").exists():
             entry["link"] = f"{folder.name}/report.html"
         runs.append(entry)
-    write_text(out / "index.html", _environment().get_template("index.html").render(runs=runs))
+    sweeps = []
+    for path in sorted(out.glob("*-sweep.json")):
+        try:
+            record = json.loads(path.read_text())
+            chosen = record.get("chosen")
+            sweeps.append({"title": record["title"], "name": record["study"], "link": path.with_suffix(".html").name,
+                           "answer": chosen["run"] if chosen else "none reaches the target",
+                           "runs": len(record["visits"])})  # fmt: skip
+        except (OSError, ValueError, KeyError, TypeError):  # a foreign or broken file: left out
+            continue
+    write_text(out / "index.html", _environment().get_template("index.html").render(runs=runs, sweeps=sweeps))

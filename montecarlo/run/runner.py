@@ -86,12 +86,16 @@ def _copy_study(study: Study, folder: Path) -> None:
         text = re.sub(
             rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, count=1, flags=re.M
         )
-    if study.overrides:  # a what-if: the values that replaced the file's, as given
+    swept = [o.removeprefix("sweep.") for o in study.overrides if o.startswith("sweep.")]
+    what_if = [o for o in study.overrides if not o.startswith("sweep.")]
+    if what_if:  # a what-if: the values that replaced the file's, as given
         text = (
             "# This run's what-if values replace the file's below (montecarlo run --set):\n"
-            + "".join(f"#   --set {o}\n" for o in study.overrides)
+            + "".join(f"#   --set {o}\n" for o in what_if)
             + text
         )
+    if swept:  # one combination of a sweep (docs/model.md §6.8)
+        text = f"# This run is the sweep's combination {', '.join(swept)} of the study below.\n" + text
     write_text(folder / "study.toml", text)
 
 
