@@ -368,8 +368,11 @@ def _run(args: argparse.Namespace) -> int:
                     result = run(fixed)
                     return result.summary, result.folder
 
+                from .report.html import write_sweep_page
+
                 record = sweep(study, one, log.info)
-                missed += _say_sweep(record, args.out, write_sweep(args.out, record))
+                write_sweep(args.out, record)
+                missed += _say_sweep(record, args.out, write_sweep_page(args.out, record))
                 continue
             missed += _say_answer(study, run(study))
         except Exception as error:  # one study's failure does not stop the others

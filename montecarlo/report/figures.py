@@ -280,7 +280,7 @@ def contributions_chart(summary: dict) -> Markup | None:
     metrics = [m for m, v in sobol["metrics"].items() if v]
     groups = sobol["groups"]
     # One panel a figure, the feature groups as rows: readable however many groups a study has.
-    fig = Figure(figsize=(7.2, 1.5 + 0.38 * len(groups)))
+    fig = Figure(figsize=(6.4, 1.8 + 0.4 * len(groups)))
     axes = fig.subplots(1, len(metrics), sharey=True, squeeze=False)[0]
     y = np.arange(len(groups))[::-1]
     for ax, m in zip(axes, metrics, strict=True):
@@ -292,12 +292,13 @@ def contributions_chart(summary: dict) -> Markup | None:
         ax.plot(np.clip(first, 0, None), y, "o", color=FOCUS_COLOUR, label="alone (first order)")
         ax.set_xlim(0.0, 1.1)  # shares; an estimate past 1 is noise, its interval shows how much
         ax.set_title(SOBOL_LABELS.get(m, m), fontsize=10)
-        ax.set_xlabel("share of variance [-]", fontsize=9)
+        ax.set_xlabel("share [-]", fontsize=10)
+        ax.set_xticks([0.0, 0.5, 1.0])
     axes[0].set_yticks(y, groups)
     fig.suptitle(f"Where the spread comes from, IT{sobol['combination'][0]}/IT{sobol['combination'][1]}")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=2, frameon=False)
-    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+    fig.legend(handles, labels, fontsize=10, loc="lower center", ncol=2, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     return _svg(fig)
 
 

@@ -219,9 +219,15 @@ def write_report(folder: Path) -> None:
     write_pdf(html, folder / "report.pdf")
 
 
-def write_sweep_page(path: Path, record: dict, labels: dict[str, str]) -> None:
-    """A sweep's page (:mod:`montecarlo.run.sweep`): every combination run, the chosen one."""
+def write_sweep_page(out: Path, record: dict) -> Path:
+    """``out/<study>-sweep.html``, a sweep's page (:mod:`montecarlo.run.sweep`): every
+    combination run, the chosen one."""
+    from ..mc.study import SWEPT
+
+    path = out / f"{record['study']}-sweep.html"
+    labels = {name: label for name, (label, _) in SWEPT.items()}
     write_text(path, _environment().get_template("sweep.html").render(record=record, labels=labels))
+    return path
 
 
 def write_index(out: Path) -> None:

@@ -10,9 +10,10 @@ only (common random numbers).
 Up to :data:`FULL_SWEEP` combinations are all run. Beyond that the sweep is a coordinate
 descent, not a grid: from the finest grade of every swept feature, each step runs the
 combinations one feature coarser, moves to the cheapest of them that meets the target, and
-stops when none is cheaper. It assumes that a coarser grade never raises the yield (the
-zones widen, the common random numbers keep the rest), so it visits the features' grades in
-turn rather than every combination; the sweep's record lists what it ran.
+stops when none is cheaper. It assumes that a coarser grade does not raise the yield (the
+zones widen, the common random numbers keep the rest; the fluctuation need not grow with a
+zone, docs/model.md §6.4), so it can stop at a local optimum; the sweep's record lists what
+it ran.
 """
 
 from __future__ import annotations
@@ -122,11 +123,8 @@ def _visit_record(v: Visit) -> dict:
 
 
 def write_sweep(out: Path, record: dict) -> Path:
-    """``out/<study>-sweep.json``, the sweep's record, and ``out/<study>-sweep.html``, its
-    page, beside its runs; returns the page."""
-    from ..report.html import write_sweep_page
-
-    write_text(out / f"{record['study']}-sweep.json", json.dumps(record, indent=2) + "\n")
-    page = out / f"{record['study']}-sweep.html"
-    write_sweep_page(page, record, {name: label for name, (label, _) in SWEPT.items()})
-    return page
+    """``out/<study>-sweep.json``: the sweep's record beside its runs (its page is the
+    report's, :func:`montecarlo.report.html.write_sweep_page`)."""
+    path = out / f"{record['study']}-sweep.json"
+    write_text(path, json.dumps(record, indent=2) + "\n")
+    return path
