@@ -729,3 +729,15 @@ def test_normal_places_are_a_circular_normal_cut_at_the_zone(tmp_path):
     assert abs((distance**2).mean() - expected) < 4 * (distance**2).std() / np.sqrt(distance.size)
     shift = places["eccentricity_error_mm"]
     assert abs(shift.mean()) < 4 * shift.std() / np.sqrt(shift.size)  # centred
+
+
+def test_this_process_s_fast_solver_follows_each_study_s_places(tmp_path):
+    # The analyses of a sweep's second combination once took the first one's solver, whose
+    # tables did not reach its wider places, and the run stopped.
+    from montecarlo.run.executors import solver_of
+
+    narrow = _placed_study(tmp_path)
+    wide = narrow.replace(pin_position=2 * narrow.pin_position, bore_position=1.5 * narrow.bore_position)
+    for study in (narrow, wide, narrow):
+        solver = solver_of(study)
+        assert (solver.place_limit, solver.bore_place_limit) == (study.place_limit, study.bore_place_limit)

@@ -42,7 +42,7 @@ def _tune_malloc() -> None:
 
 def solver_of(study: Study):
     """This process's fast solver for the study, built once (in a worker, or here)."""
-    key = (study.drive, study.profile_limit, study.clearance_limit)
+    key = (study.drive, study.profile_limit, study.clearance_limit, study.place_limit, study.bore_place_limit)
     if key not in _WORKER_SOLVER:
         _tune_malloc()
         _WORKER_SOLVER.clear()

@@ -81,7 +81,8 @@ def sweep(study: Study, run: Callable[[Study], tuple[dict, Path]], say: Callable
         method = (
             f"coordinate descent over {len(every):,} combinations of the swept features' grades: from the finest "
             "grade of each, a step runs the combinations one feature coarser and moves to the cheapest that meets "
-            "the target, until none is cheaper (it assumes a coarser grade never raises the yield)"
+            "the target, until none is cheaper (it assumes a coarser grade does not raise the yield, so it may stop "
+            "at a local optimum)"
         )
         current = visit({name: grades[0] for name, grades in study.sweep})
         while current.total is not None:
