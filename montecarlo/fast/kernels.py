@@ -97,7 +97,9 @@ ROOM = 1e-9  # [rad] a play this far below zero is round-off (montecarlo.model.p
 PIN_X, PIN_Y, PLACE_BOUND, LAST_THETA, LAST_SLOPE, LAST_ANGLE = range(6)  # then the lead's three
 TRAILING = 9  # columns after a pin's offsets
 BORE_RADIAL, BORE_TANGENTIAL, PIN_RADIAL, PIN_TANGENTIAL, BORE_BOUND, BORE_COS, BORE_SIN = range(7)  # a bore's row
-CENTRE, RING_TURN, STEP, Z1, PINS, RADIUS, ECCENTRICITY, BOLT_RADIUS = range(8)  # the last row
+# The last row: the as-built eccentricity, the ring's turn, the grid step, the drive's numbers
+# the helpers need, and the largest place bound of the bores and of the ring pins (0: in place).
+CENTRE, RING_TURN, STEP, Z1, PINS, RADIUS, ECCENTRICITY, BOLT_RADIUS, BORES_MOVED, RING_MOVED = range(10)
 
 
 class Tables(NamedTuple):
@@ -447,9 +449,10 @@ def _lobe_levels(delta, limit, pairs, levels):
     ``levels`` ``(N, z1, 2)``, for the ``pairs`` the bounds read."""
     inverse = LEVELS / limit
     bound = delta.shape[1] - TRAILING + PLACE_BOUND
+    ring_moved = delta[delta.shape[0] - 1, RING_MOVED] > 0.0
     for i in range(pairs.shape[0]):
         k, j = pairs[i, 0], pairs[i, 1]
-        w = delta[k, bound]
+        w = delta[k, bound] if ring_moved else 0.0
         if w > 0.0:
             # A pin off its place by up to w: its signed distance to the disc's pin-centre curve
             # is within w of the designed pin's, so its μ lies between the designed contact's at
@@ -493,6 +496,7 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
     start = b * steps
     h, limit = tables.grid[0], tables.grid[4]
     bound = delta.shape[1] - TRAILING + PLACE_BOUND
+    ring_moved = delta[delta.shape[0] - 1, RING_MOVED] > 0.0
     for i in range(first, (steps if last < 0 else last) + 1):
         a = start + i
         if a >= count:
@@ -505,7 +509,7 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             if k < 0:
                 continue
             pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
-            w = delta[pin, bound]
+            w = delta[pin, bound] if ring_moved else 0.0
             if w > 0.0:
                 # Off its place by up to w: its μ lies between the designed contact's at δ ∓ w
                 # (:func:`_lobe_levels`). Its lower bound kept (in ``lower``, free by now) and
@@ -784,7 +788,8 @@ def half_range(radius, g, reach):
 @njit(cache=True)
 def _bore_moved(delta, j):
     """Whether bore ``j`` or its output pin is off its place, or the eccentric."""
-    return delta[int(delta[delta.shape[0] - 1, PINS]) + j, BORE_BOUND] > 0.0
+    last = delta[delta.shape[0] - 1]
+    return last[BORES_MOVED] > 0.0 and delta[int(last[PINS]) + j, BORE_BOUND] > 0.0
 
 
 @njit(cache=True)
@@ -815,11 +820,10 @@ def _bore_placed(delta, phi, lam, j, reach):
 
 
 @njit(cache=True)
-def _bore_anywhere(geometry, bore_angles, phi, lam, j, reach, delta):
+def _bore_anywhere(geometry, bore_angles, phi, lam, j, reach):
     """Centre ``m`` and half-width of bore ``j``'s range of output angle (relative to the
-    disc), disc at ``λ`` from nominal, at any input angle, exactly."""
-    if _bore_moved(delta, j):
-        return _bore_placed(delta, phi, lam, j, reach)
+    disc), disc at ``λ`` from nominal, at any input angle, exactly (as designed: a bore off
+    its place is :func:`_bore_placed`'s)."""
     eps, radius = geometry[4], geometry[5]
     w = phi * (1.0 + 1.0 / geometry[0]) - lam
     cw, sw = math.cos(w), math.sin(w)
@@ -860,15 +864,24 @@ def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, m
     with the disc at its lag and at its lead limit [rad]; NaN where a bore holds its pin at
     no angle."""
     top, bottom = np.inf, -np.inf
+    moved = delta[delta.shape[0] - 1, BORES_MOVED] > 0.0
     for i in range(n_plus):
-        m, half = _bore_anywhere(geometry, bore_angles, phi, lag, plus[i], reach[plus[i]], delta)
-        if math.isnan(half):
-            return np.nan
+        j = plus[i]
+        if moved and _bore_moved(delta, j):
+            m, half = _bore_placed(delta, phi, lag, j, reach[j])
+            if math.isnan(half):
+                return np.nan
+        else:
+            m, half = _bore_anywhere(geometry, bore_angles, phi, lag, j, reach[j])
         top = min(top, m + half)
     for i in range(n_minus):
-        m, half = _bore_anywhere(geometry, bore_angles, phi, lead, minus[i], reach[minus[i]], delta)
-        if math.isnan(half):
-            return np.nan
+        j = minus[i]
+        if moved and _bore_moved(delta, j):
+            m, half = _bore_placed(delta, phi, lead, j, reach[j])
+            if math.isnan(half):
+                return np.nan
+        else:
+            m, half = _bore_anywhere(geometry, bore_angles, phi, lead, j, reach[j])
         bottom = max(bottom, m - half)
     return (lag + top) - (lead + bottom)
 
@@ -963,8 +976,20 @@ def _crossing(geometry, bore_angles, cache, base, h, phi, delta, reach, side, p,
     bore ``q``'s, upper ends (``side`` +1, the disc at its lag limit) or lower (−1)."""
     lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
     lam = lag if side > 0 else lead
-    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p], delta)
-    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q], delta)
+    if delta[delta.shape[0] - 1, BORES_MOVED] > 0.0:
+        m, half = (
+            _bore_placed(delta, phi, lam, p, reach[p])
+            if _bore_moved(delta, p)
+            else _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
+        )
+        m_q, half_q = (
+            _bore_placed(delta, phi, lam, q, reach[q])
+            if _bore_moved(delta, q)
+            else _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
+        )
+        return side * (m - m_q) + (half - half_q)
+    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
+    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
     return side * (m - m_q) + (half - half_q)
 
 
@@ -1006,15 +1031,28 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _bore_limit(bore_geometry, radius, reach, values, a, j, side, delta):
+def _placed_limit(values, reach, a, j, side, delta):
+    """:func:`_bore_limit` of a bore off its place, exactly; NaN where it holds its pin at no angle."""
+    lam = values[0, a] if side > 0 else -values[1, a]
+    m, half = _bore_placed(delta, (a - 0.5) * delta[delta.shape[0] - 1, STEP], lam, j, reach[j])
+    return lam + m + side * half
+
+
+@njit(cache=True)
+def _limit_of(bore_geometry, radius, reach, values, a, j, side, delta, moved):
+    """:func:`_bore_limit`, or :func:`_placed_limit` where ``moved`` (the sample's bores off
+    their places) and bore ``j`` is."""
+    if moved and _bore_moved(delta, j):
+        return _placed_limit(values, reach, a, j, side, delta)
+    return _bore_limit(bore_geometry, radius, reach, values, a, j, side)
+
+
+@njit(cache=True)
+def _bore_limit(bore_geometry, radius, reach, values, a, j, side):
     """Bore ``j``'s own limit of the output angle at grid point ``a`` [rad]: its upper end
     with the disc at its lag limit (``side`` +1), its lower end at the lead limit (−1);
-    each bore's range to second order in the disc's small rotation (exact for a bore off
-    its place)."""
+    each bore's range to second order in the disc's small rotation."""
     lam = values[0, a] if side > 0 else -values[1, a]
-    if _bore_moved(delta, j):
-        m, half = _bore_placed(delta, (a - 0.5) * delta[delta.shape[0] - 1, STEP], lam, j, reach[j])
-        return lam + m + side * half
     g = bore_geometry[a, j]
     m = g[0] - lam * g[1] + 0.5 * lam * lam * g[2]  # w = w0 − λ, to second order
     gap = g[3] - lam * g[4] + 0.5 * lam * lam * g[5]
@@ -1026,16 +1064,26 @@ def _grid_play(bore_geometry, radius, reach, values, a, plus, n_plus, minus, n_m
     """Output play at grid point ``a`` from both envelopes there [rad]; the bores that set
     its upper and its lower end into ``binding[a]``."""
     top, bottom = np.inf, -np.inf
+    if delta[delta.shape[0] - 1, BORES_MOVED] > 0.0:  # the sample's bores off their places: exactly
+        for k in range(n_plus):
+            value = _limit_of(bore_geometry, radius, reach, values, a, plus[k], 1, delta, True)
+            if math.isnan(value):  # a bore off its place that holds its pin at no angle
+                return np.nan
+            if value < top:
+                top, binding[a, 0] = value, plus[k]
+        for k in range(n_minus):
+            value = _limit_of(bore_geometry, radius, reach, values, a, minus[k], -1, delta, True)
+            if math.isnan(value):
+                return np.nan
+            if value > bottom:
+                bottom, binding[a, 1] = value, minus[k]
+        return top - bottom
     for k in range(n_plus):
-        value = _bore_limit(bore_geometry, radius, reach, values, a, plus[k], 1, delta)
-        if math.isnan(value):  # a bore off its place that holds its pin at no angle
-            return np.nan
+        value = _bore_limit(bore_geometry, radius, reach, values, a, plus[k], 1)
         if value < top:
             top, binding[a, 0] = value, plus[k]
     for k in range(n_minus):
-        value = _bore_limit(bore_geometry, radius, reach, values, a, minus[k], -1, delta)
-        if math.isnan(value):
-            return np.nan
+        value = _bore_limit(bore_geometry, radius, reach, values, a, minus[k], -1)
         if value > bottom:
             bottom, binding[a, 1] = value, minus[k]
     return top - bottom
@@ -1208,6 +1256,7 @@ def _lost_motion(
         if math.isnan(refined):
             return JUMP, np.nan
         result = max(result, refined)
+    moved = delta[delta.shape[0] - 1, BORES_MOVED] > 0.0
     # And every step over which the bore that binds changes: the play has a kink there (the
     # least upper limit, the largest lower one) whose sides can be as steep as a square root
     # where a bore's range closes, so that it stands far above both grid points.
@@ -1220,12 +1269,14 @@ def _lost_motion(
         # end values; a kink of an envelope inside the step rises by about its change over it.
         top = np.inf
         for j in (binding[a, 0], binding[a + 1, 0]):
-            top = min(top, max(_bore_limit(bore_geometry, radius, reach, values, a, j, 1, delta),
-                               _bore_limit(bore_geometry, radius, reach, values, a + 1, j, 1, delta)))  # fmt: skip
+            top = min(top, max(_limit_of(bore_geometry, radius, reach, values, a, j, 1, delta, moved),
+                               _limit_of(bore_geometry, radius, reach, values, a + 1, j, 1, delta, moved)))  # fmt: skip
         bottom = -np.inf
         for j in (binding[a, 1], binding[a + 1, 1]):
-            below = _bore_limit(bore_geometry, radius, reach, values, a, j, -1, delta)
-            bottom = max(bottom, min(below, _bore_limit(bore_geometry, radius, reach, values, a + 1, j, -1, delta)))
+            below = _limit_of(bore_geometry, radius, reach, values, a, j, -1, delta, moved)
+            bottom = max(
+                bottom, min(below, _limit_of(bore_geometry, radius, reach, values, a + 1, j, -1, delta, moved))
+            )
         slack = abs(values[0, a + 1] - values[0, a]) + abs(values[1, a + 1] - values[1, a])
         if top - bottom + slack < result:
             continue
@@ -1349,7 +1400,8 @@ def _sample(tables, delta, ring, places, s, work):
     g = tables.geometry
     n, z, n_cs = ring.shape[1], delta.shape[1], tables.bore_angles.shape[1]
     columns = work.shape[1] - TRAILING
-    work[:] = 0.0
+    work[:n, columns:] = 0.0  # the offsets are all written below; the rest is in place unless set
+    work[n:] = 0.0
     for k in range(n):
         for j in range(z):
             work[k, j] = delta[s, j] + ring[s, k]
@@ -1375,6 +1427,7 @@ def _sample(tables, delta, ring, places, s, work):
             work[k, columns + LAST_ANGLE + 3 * d] = np.inf  # no contact yet
         size = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
         work[k, columns + PLACE_BOUND] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+        last[RING_MOVED] = max(last[RING_MOVED], size)
     if row.size > 2 * n + 1:
         for j in range(n_cs):
             bore = work[n + j]
@@ -1383,9 +1436,11 @@ def _sample(tables, delta, ring, places, s, work):
             size = (math.sqrt(bore[BORE_RADIAL] ** 2 + bore[BORE_TANGENTIAL] ** 2)
                     + math.sqrt(bore[PIN_RADIAL] ** 2 + bore[PIN_TANGENTIAL] ** 2) + abs(shift))  # fmt: skip
             bore[BORE_BOUND] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+            last[BORES_MOVED] = max(last[BORES_MOVED], bore[BORE_BOUND])
     elif shift != 0.0:
         for j in range(n_cs):
             work[n + j, BORE_BOUND] = abs(shift) * (1.0 + 1e-9)
+        last[BORES_MOVED] = abs(shift)
     return True
 
 
