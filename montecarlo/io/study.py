@@ -362,8 +362,11 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
                 raise
             where = ", ".join(f"{name}_grades IT{grade}" for name, grade in grades.items())
             text = str(error)
-            for name, key in (("pin_position", "pin_position_mm"), ("eccentricity", "eccentricity_tolerance_mm"),
-                              ("bore_position", "bore_position_mm")):  # a swept zone: name the key the file gives
+            for name, key in (
+                ("pin_position", "pin_position_mm"),
+                ("eccentricity", "eccentricity_tolerance_mm"),
+                ("bore_position", "bore_position_mm"),
+            ):  # a swept zone: name the key the file gives
                 if name in grades:
                     text = text.replace(f"tolerances.{key}:", f"tolerances.{name}_grades:")
             raise StudyError(f"{text} (with the swept {where})") from None
