@@ -866,24 +866,25 @@ def _play_anywhere(geometry, bore_angles, phi, lag, lead, reach, plus, n_plus, m
     top, bottom = np.inf, -np.inf
     moved = delta[delta.shape[0] - 1, BORES_MOVED] > 0.0
     for i in range(n_plus):
-        j = plus[i]
-        if moved and _bore_moved(delta, j):
-            m, half = _bore_placed(delta, phi, lag, j, reach[j])
-            if math.isnan(half):
-                return np.nan
-        else:
-            m, half = _bore_anywhere(geometry, bore_angles, phi, lag, j, reach[j])
+        m, half = _range_of(geometry, bore_angles, phi, lag, plus[i], reach, delta, moved)
+        if math.isnan(half):
+            return np.nan
         top = min(top, m + half)
     for i in range(n_minus):
-        j = minus[i]
-        if moved and _bore_moved(delta, j):
-            m, half = _bore_placed(delta, phi, lead, j, reach[j])
-            if math.isnan(half):
-                return np.nan
-        else:
-            m, half = _bore_anywhere(geometry, bore_angles, phi, lead, j, reach[j])
+        m, half = _range_of(geometry, bore_angles, phi, lead, minus[i], reach, delta, moved)
+        if math.isnan(half):
+            return np.nan
         bottom = max(bottom, m - half)
     return (lag + top) - (lead + bottom)
+
+
+@njit(cache=True)
+def _range_of(geometry, bore_angles, phi, lam, j, reach, delta, moved):
+    """:func:`_bore_anywhere`, or :func:`_bore_placed` where ``moved`` (the sample's bores off
+    their places) and bore ``j`` is."""
+    if moved and _bore_moved(delta, j):
+        return _bore_placed(delta, phi, lam, j, reach[j])
+    return _bore_anywhere(geometry, bore_angles, phi, lam, j, reach[j])
 
 
 @njit(cache=True)
@@ -976,20 +977,9 @@ def _crossing(geometry, bore_angles, cache, base, h, phi, delta, reach, side, p,
     bore ``q``'s, upper ends (``side`` +1, the disc at its lag limit) or lower (−1)."""
     lag, lead = _envelopes_cached(geometry, cache, base, h, phi, delta)
     lam = lag if side > 0 else lead
-    if delta[delta.shape[0] - 1, BORES_MOVED] > 0.0:
-        m, half = (
-            _bore_placed(delta, phi, lam, p, reach[p])
-            if _bore_moved(delta, p)
-            else _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
-        )
-        m_q, half_q = (
-            _bore_placed(delta, phi, lam, q, reach[q])
-            if _bore_moved(delta, q)
-            else _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
-        )
-        return side * (m - m_q) + (half - half_q)
-    m, half = _bore_anywhere(geometry, bore_angles, phi, lam, p, reach[p])
-    m_q, half_q = _bore_anywhere(geometry, bore_angles, phi, lam, q, reach[q])
+    moved = delta[delta.shape[0] - 1, BORES_MOVED] > 0.0
+    m, half = _range_of(geometry, bore_angles, phi, lam, p, reach, delta, moved)
+    m_q, half_q = _range_of(geometry, bore_angles, phi, lam, q, reach, delta, moved)
     return side * (m - m_q) + (half - half_q)
 
 
