@@ -1021,19 +1021,13 @@ def _step_change(play, a):
 
 
 @njit(cache=True)
-def _placed_limit(values, reach, a, j, side, delta):
-    """:func:`_bore_limit` of a bore off its place, exactly; NaN where it holds its pin at no angle."""
-    lam = values[0, a] if side > 0 else -values[1, a]
-    m, half = _bore_placed(delta, (a - 0.5) * delta[delta.shape[0] - 1, STEP], lam, j, reach[j])
-    return lam + m + side * half
-
-
-@njit(cache=True)
 def _limit_of(bore_geometry, radius, reach, values, a, j, side, delta, moved):
-    """:func:`_bore_limit`, or :func:`_placed_limit` where ``moved`` (the sample's bores off
-    their places) and bore ``j`` is."""
+    """:func:`_bore_limit`, or where ``moved`` (the sample's bores off their places) and bore
+    ``j`` is, that limit exactly (:func:`_bore_placed`; NaN where it holds its pin at no angle)."""
     if moved and _bore_moved(delta, j):
-        return _placed_limit(values, reach, a, j, side, delta)
+        lam = values[0, a] if side > 0 else -values[1, a]
+        m, half = _bore_placed(delta, (a - 0.5) * delta[delta.shape[0] - 1, STEP], lam, j, reach[j])
+        return lam + m + side * half
     return _bore_limit(bore_geometry, radius, reach, values, a, j, side)
 
 
