@@ -338,7 +338,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         reader, tol, "pin_distribution", "", path, common if common != "empirical" else "uniform"
     )
     places = _places(reader, tol, drive, path, common)
-    sweep, sweep_cost = _sweep(reader, tol, cost, drive, places)
+    sweep, sweep_cost = _sweep(reader, tol, cost, drive)
     study = Study(
         path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
@@ -373,7 +373,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     return study
 
 
-def _sweep(reader: _Reader, tol: dict, cost: dict, drive: Drive, places: dict) -> tuple[tuple, dict]:
+def _sweep(reader: _Reader, tol: dict, cost: dict, drive: Drive) -> tuple[tuple, dict]:
     """The features swept beside the profile and the bores (``<feature>_grades``,
     docs/model.md §6.8), in :data:`SWEPT`'s order, and their costs per grade."""
     sweep, costs = [], {}

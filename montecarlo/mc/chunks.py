@@ -157,10 +157,10 @@ def run_chunk(
             bore = bore_error + output
     placement = None
     if places:
-        for name in place_columns(study):
-            values = np.concatenate([block[name] for block in places])[: chunk.samples]
-            drawn[name] = list(values) if values.ndim > 1 else values
-        placement = placement_of(study, drawn)
+        sampled = {name: np.concatenate([block[name] for block in places])[: chunk.samples]
+                   for name in place_columns(study)}  # fmt: skip
+        placement = placement_of(study, sampled)
+        drawn.update({name: list(values) if values.ndim > 1 else values for name, values in sampled.items()})
 
     if solver is None:  # every sample through the exact solver (``montecarlo run --solver exact``)
         # A sample the exact solver cannot solve has NaN figures: it fails every limit.
@@ -210,10 +210,8 @@ def _solve_in_batches(
         return None if array is None else array[i : i + SOLVE_BATCH]
 
     def solve(i: int) -> dict:
-        if placement is None:
-            return solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i))
-        return solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i),
-                            placement=part(placement, i))  # fmt: skip
+        places = {} if placement is None else {"placement": part(placement, i)}
+        return solver.solve(profile[i : i + SOLVE_BATCH], part(bore_error, i), ring_error=part(ring, i), **places)
 
     parts = [solve(i) for i in range(0, len(profile), SOLVE_BATCH)]
     return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}

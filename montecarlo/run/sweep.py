@@ -94,9 +94,9 @@ def sweep(study: Study, run: Callable[[Study], tuple[dict, Path]], say: Callable
             better = [v for v in steps if v.total is not None and v.total < current.total]
             if not better:
                 break
-            current = min(better, key=lambda v: (v.total, tuple(-g for g in v.grades.values())))
+            current = _cheapest(better)
     feasible = [v for v in seen.values() if v.total is not None]
-    chosen = min(feasible, key=lambda v: (v.total, tuple(-g for g in v.grades.values()))) if feasible else None
+    chosen = _cheapest(feasible) if feasible else None
     return {
         "study": study.name,
         "title": study.title,
@@ -108,6 +108,11 @@ def sweep(study: Study, run: Callable[[Study], tuple[dict, Path]], say: Callable
         "chosen": None if chosen is None else _visit_record(chosen),
         "reason": None if chosen else "no combination of the swept features' grades meets the target",
     }
+
+
+def _cheapest(visits: list[Visit]) -> Visit:
+    """The visit of least total cost; of equal ones, the coarser grades."""
+    return min(visits, key=lambda v: (v.total, tuple(-g for g in v.grades.values())))
 
 
 def _visit_record(v: Visit) -> dict:
