@@ -672,17 +672,21 @@ def bench_places(samples: int = 2000, exact_samples: int = 16) -> dict:
     Table 1 drive with 15 µm of designed bore clearance and a 12 µm profile modification (room
     for the places), IT7/IT7, ring pins in a Ø6 µm position zone, the pin circle js5, e ± 2 µm,
     bores Ø6 µm, output pins Ø4 µm, the bolt circle js6: samples/s (2 threads and one), a
-    whole engine chunk, and the exact solver's speed and agreement."""
+    whole engine chunk, and the exact solver's speed and agreement; and the loaded fast path
+    on the same samples (500 N·m on a 10 mm face): samples/s and agreement with the loaded
+    reference."""
     import dataclasses
 
     import numba
     import numpy as np
 
+    from .fast.loaded import LoadedSolver
     from .mc.audit import relative_difference
     from .mc.chunks import Chunk, fast_solver, run_chunk, solver_errors
     from .mc.placing import placement_of
     from .mc.sampling import BLOCK
     from .model.kinematics import solve
+    from .model.loaded import FIGURES, Load, solve_loaded_or_nan
 
     base = bench_study(samples)
     drive = dataclasses.replace(base.drive, output=dataclasses.replace(base.drive.output, bore_diameter=22.28))
@@ -715,11 +719,22 @@ def bench_places(samples: int = 2000, exact_samples: int = 16) -> dict:
         name: float(np.nanmax(relative_difference(frame[name].to_numpy()[rows], getattr(exact, name))))
         for name in ("fluctuation_percent", "lost_motion_arcmin", "te_pp_arcsec")
     }
+    load = Load(rated_torque_nm=500.0, face_width_mm=10.0)
+    loaded = LoadedSolver(study.drive, load, study.profile_limit, place_limit=study.place_limit)
+    loaded.solve(profile[:2], bore[:2], placement=placement[:2])  # compiled or loaded from the cache
+    start = time.perf_counter()
+    figures = loaded.solve(profile, bore, placement=placement)
+    loaded_rate = samples / (time.perf_counter() - start)
+    reference = solve_loaded_or_nan(study.drive, profile[rows], bore[rows], load, placement=placement[rows])
+    loaded_largest = {
+        name: float(np.nanmax(relative_difference(figures[name][rows], reference[name]))) for name in FIGURES[:3]
+    }
     return {
         "samples": samples, "threads": numba.get_num_threads(), "fast_samples_per_s": rates[True],
         "thread_samples_per_s": rates[False], "chunk_samples_per_s": chunk_rate,
         "handed_over": int(info["fallback"]), "exact_samples": exact_samples, "exact_samples_per_s": exact_rate,
-        "largest_difference": largest,
+        "largest_difference": largest, "loaded_samples_per_s": loaded_rate,
+        "loaded_handed_over": int(np.count_nonzero(figures["loaded_exact"])), "loaded_difference": loaded_largest,
     }  # fmt: skip
 
 

@@ -675,6 +675,13 @@ def _bench(args: argparse.Namespace) -> int:
         f"{places['exact_samples_per_s']:.1f} samples/s, largest relative difference on {places['exact_samples']} "
         f"samples: {differences}"
     )
+    differences = ", ".join(f"{name} {value:.1e}" for name, value in places["loaded_difference"].items())
+    print(
+        f"  and under load (500 N·m on 10 mm): loaded fast path {places['loaded_samples_per_s']:,.0f} samples/s on "
+        f"{places['threads']} threads, {places['loaded_handed_over']} of {places['samples']:,} handed to the "
+        f"reference; largest relative difference from the reference on {places['exact_samples']} samples: "
+        f"{differences}"
+    )
     from .bench import bench_loaded
 
     loaded = bench_loaded()

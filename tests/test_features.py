@@ -8,9 +8,9 @@ from scipy.optimize import minimize_scalar
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
 from montecarlo.model.envelope import actual_curve, case_errors, tooth_envelope
-from montecarlo.model.geometry import Drive
+from montecarlo.model.geometry import Drive, OutputMechanism
 from montecarlo.model.kinematics import solve, solve_or_nan
-from montecarlo.model.loaded import Load, solve_loaded
+from montecarlo.model.loaded import Load, solve_loaded, solve_loaded_or_nan
 from montecarlo.model.places import AssemblyError, Placement
 from montecarlo.paper.reproduce import table1_drive
 
@@ -561,6 +561,59 @@ def test_the_fast_path_takes_the_places_as_the_exact_solver_does(drive, which):
     assert not np.allclose(plain[names[-1]], result[names[-1]], rtol=1e-4)
 
 
+def _some_of(drive, placement, which, cases):
+    """Only the ``which`` parts of ``placement`` off their places."""
+    if which == "ring":
+        return Placement.of(drive, cases, pin_radial=placement.pin_radial, pin_tangential=placement.pin_tangential)
+    if which == "bores":
+        return Placement.of(drive, cases, bore_radial=placement.bore_radial, bore_tangential=placement.bore_tangential,
+                            output_pin_radial=placement.output_pin_radial)  # fmt: skip
+    return placement
+
+
+LOADED_PLACES = [
+    (table1_drive(43), Load(300.0, 12.0), "all"),
+    (table1_drive(43), Load(300.0, 12.0), "ring"),  # the pins exact, the bores from their tables
+    (table1_drive(43), Load(300.0, 12.0), "bores"),  # the pins from the tables, the bores exact
+    (Drive.from_module(25, 2.0, 0.3, 1.0, OutputMechanism(6, 8.0, 30.0, 9.4)),
+     Load(40.0, 8.0, contact_law="linear", contact_stiffness_n_per_mm=2e5), "all"),
+    (Drive.from_module(59, 1.5, 0.3, 1.0), Load(150.0, 6.0), "all"),  # no output mechanism
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("drive", "load", "which"), LOADED_PLACES, ids=["z43", "z43-ring", "z43-bores", "z25-linear",
+                                                                          "z59-no-output"])  # fmt: skip
+def test_the_loaded_fast_path_takes_the_places_as_the_reference_does(drive, load, which):
+    # A pin off its place has its contact between the designed pin's at δ − w and δ + w: the
+    # tables prune, the pins that can carry are solved exactly, as the reference solves them,
+    # and so are the bores from their centres. Measured: 2e-11 at most.
+    profile, bore, placement = _placed_cases(drive, 4, seed=drive.z1)
+    placement = _some_of(drive, placement, which, 4)
+    solver = LoadedSolver(drive, load, 0.012, place_limit=0.002)
+    fast = solver.solve(profile, bore, placement=placement, fallback=False)
+    assert not fast["loaded_exact"].any()  # the fast path's own answers
+    reference = solve_loaded(drive, profile, bore, load, placement=placement)
+    for name in reference:
+        np.testing.assert_allclose(fast[name], reference[name], rtol=1e-8, err_msg=name)
+    plain = solver.solve(profile, bore, fallback=False)  # the places matter: the test can fail
+    assert not np.allclose(plain["loaded_te_pp_arcsec"], fast["loaded_te_pp_arcsec"], rtol=1e-4)
+
+
+def test_the_loaded_fast_path_hands_parts_that_may_not_fit_to_the_reference():
+    # A pin 2 µm off its place on a lobe with 1 µm of offset could stand into the disc: the
+    # reference judges it (here: it fits, and its figures are the reference's).
+    drive = table1_drive(43)
+    profile, bore, placement = _placed_cases(drive, 2, seed=3)
+    profile[0, 5] = 0.001
+    placement = Placement.of(drive, 2, pin_radial=np.full((2, drive.ring_pins), 0.002))
+    solver = LoadedSolver(drive, Load(300.0, 12.0), 0.012, place_limit=0.002)
+    fast = solver.solve(profile, bore, placement=placement)
+    assert fast["loaded_exact"].tolist() == [True, False]
+    reference = solve_loaded_or_nan(drive, profile[:1], bore[:1], Load(300.0, 12.0), placement=placement[:1])
+    for name in reference:
+        np.testing.assert_array_equal(fast[name][:1], reference[name], err_msg=name)
+
+
 def test_the_fast_path_with_every_part_in_place_is_the_designed_drive_bit_for_bit():
     drive = table1_drive(43)
     profile, bore, ring = _errors(drive, 6, seed=4)
@@ -680,6 +733,27 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
     assert sobol["metrics"]["lost_motion_arcmin"]["output-pin places"]["total"] > 0
 
 
+def test_a_loaded_study_with_places_has_the_references_loaded_figures(tmp_path):
+    from montecarlo.mc.audit import solve_exactly
+    from montecarlo.mc.chunks import Chunk, fast_solver, loaded_solver, run_chunk, solver_errors
+    from montecarlo.mc.placing import placement_of
+
+    load = "[load]\nrated_torque_nm = 40.0\nface_width_mm = 8.0\n\n[limits]"
+    placed = _placed_study(tmp_path, [("[limits]", load)])
+    plain = placed.replace(pin_position=0.0, pin_circle_fit=None, eccentricity_tolerance=0.0, bore_position=0.0,
+                           output_pin_position=0.0, bolt_circle_fit=None)  # fmt: skip
+    chunk = Chunk(6, 7, 0, 1, 64)
+    frame, info = run_chunk(placed, fast_solver(placed), chunk, loaded_solver(placed))
+    assert info["loaded_fallback"] == 0 and frame["loaded_lost_motion_arcmin"].notna().all()
+    rows = frame.iloc[:3]
+    profile, bore, ring = solver_errors(placed, rows)
+    reference = solve_exactly(placed, profile, bore, ring, placement_of(placed, rows))
+    for name in ("loaded_lost_motion_arcmin", "torsional_stiffness_nm_per_arcmin", "loaded_te_pp_arcsec"):
+        np.testing.assert_allclose(rows[name].to_numpy(), reference[name], rtol=1e-8, err_msg=name)
+    before, _ = run_chunk(plain, fast_solver(plain), chunk, loaded_solver(plain))
+    assert not np.allclose(before["loaded_te_pp_arcsec"], frame["loaded_te_pp_arcsec"], rtol=1e-3)
+
+
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [
@@ -699,8 +773,6 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
          "tolerances.place_distribution: must be uniform or normal"),
         ("pin_position_mm = 0.006", "pin_position_mm = -0.001", "tolerances.pin_position_mm: must not be negative"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "x"', "tolerances.bolt_circle_fit: "),
-        ("[limits]", "[load]\nrated_torque_nm = 20.0\nface_width_mm = 5.0\n\n[limits]",
-         "tolerances.pin_position_mm: parts off their places are not in the loaded drive's fast path yet"),
     ],
 )  # fmt: skip
 def test_a_study_with_places_it_has_no_room_for_is_refused(tmp_path, old, new, message):

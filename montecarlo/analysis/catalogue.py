@@ -11,13 +11,21 @@ import numpy as np
 
 from ..model.envelope import pair_errors
 from ..model.kinematics import ARCMIN_PER_RAD
-from ..model.loaded import solve_loaded, twist
+from ..model.loaded import solve_loaded
+from ..model.loaded import twist as loaded_twist
+from ..model.places import Placement
 
 CURVE_POINTS = 24  # torques on each side of the twist curve, from the test torque's tenth to the rated
 
 
 def catalogue_view(
-    study, profile_error: Sequence[float], bore_error: Sequence[float], sample: int, cell: dict, ring_error=None
+    study,
+    profile_error: Sequence[float],
+    bore_error: Sequence[float],
+    sample: int,
+    cell: dict,
+    ring_error=None,
+    placement: Placement | None = None,
 ) -> dict:
     """One drive's twist curve and pin loads, as plain numbers for ``summary.json``.
 
@@ -27,7 +35,8 @@ def catalogue_view(
     catalogue's readings: lost motion between ``±T_test``, stiffness between ``T_r/2`` and
     ``T_r``. The pin loads are the ring-pin forces at ``T_r`` at the input angle of the
     largest one. ``bore_error`` holds each bore's clearance error with its output pin's
-    shortfall, ``ring_error`` the ring pins' shortfalls (or None) [mm].
+    shortfall, ``ring_error`` the ring pins' shortfalls (or None) [mm], ``placement`` its parts'
+    places (one case; None: in place).
     """
     drive, load = study.drive, study.load
     lobes = np.asarray(profile_error, dtype=float)
@@ -35,22 +44,26 @@ def catalogue_view(
     delta = pair_errors(drive, lobes[None, :], ring)[0]  # the offset each pin meets on each lobe
     errors = np.asarray(bore_error, dtype=float)[None, :] if drive.output is not None else None
     clearance = errors[0] + drive.designed_bore_clearance if errors is not None else None
-    figures = solve_loaded(drive, lobes[None, :], errors, load, ring_error=ring)
+    figures = solve_loaded(drive, lobes[None, :], errors, load, ring_error=ring, placement=placement)
+
+    def twist(angles, torque):
+        return loaded_twist(drive, load, angles, delta, clearance, torque, placement)
+
     per_pitch = 4
     angles = np.arange(drive.ring_pins * per_pitch) * (2 * np.pi / (drive.ring_pins * per_pitch))
     test, rated = load.test_torque, load.rated_torque_nm
-    plus, _ = twist(drive, load, angles, delta, clearance, test)
-    minus, _ = twist(drive, load, angles, delta, clearance, -test)
+    plus, _ = twist(angles, test)
+    minus, _ = twist(angles, -test)
     at = int(np.argmax(plus - minus))
     phi = angles[at : at + 1]
     torques = np.geomspace(test / 10, rated, CURVE_POINTS)
-    positive = np.array([twist(drive, load, phi, delta, clearance, t)[0][0] for t in torques])
-    negative = np.array([twist(drive, load, phi, delta, clearance, -t)[0][0] for t in torques])
+    positive = np.array([twist(phi, t)[0][0] for t in torques])
+    negative = np.array([twist(phi, -t)[0][0] for t in torques])
     middle = 0.5 * (plus[at] + minus[at])  # the curve's zero: the middle of the play at ±T_test
-    full, forces = twist(drive, load, angles, delta, clearance, rated)
+    full, forces = twist(angles, rated)
     worst = int(np.unravel_index(np.argmax(forces), forces.shape)[0])
-    half, _ = twist(drive, load, phi, delta, clearance, rated / 2)
-    at_rated, _ = twist(drive, load, phi, delta, clearance, rated)
+    half, _ = twist(phi, rated / 2)
+    at_rated, _ = twist(phi, rated)
     pins = np.arange(drive.ring_pins)
     return {
         "profile_grade": cell["profile_grade"],

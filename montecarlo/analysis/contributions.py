@@ -117,7 +117,7 @@ def sobol_contributions(
         figures["lost_motion_arcmin"] = result["lost_motion_arcmin"]
     if loaded is not None:  # every limit of a loaded study, the loaded ones too
         clipped = np.minimum(profile, loaded.profile_limit)
-        result = {**result, **loaded.solve(clipped, bore, ring_error=ring)}
+        result = {**result, **loaded.solve(clipped, bore, ring_error=ring, placement=placement)}
         figures["loaded_lost_motion_arcmin"] = result["loaded_lost_motion_arcmin"]
     failing = ~passes(study, pd.DataFrame({name: result[name] for name in limits_of(study)}))
     figures["fails_a_limit"] = failing.astype(float)

@@ -25,8 +25,15 @@ every input angle of a sample; here they come from tables built once per drive a
   of output angle from the bores' phases tabulated at zero disc rotation and expanded to
   second order in the disc's small rotation.
 
+* **Places.** A ring pin off its place by at most ``w`` relative to the disc's centre has its
+  ``μ`` between the designed contact's at ``δ − w`` and ``δ + w``: the tables reach
+  ``profile_limit + place_limit``, the screen reads such a pin's lower bound at ``δ − w``, and
+  the pins it cannot drop are solved exactly, as the reference solves them, with their own arm
+  and curvature; bores, their pins and the eccentric off their places from their centres.
+
 A sample the fast path cannot vouch for (a balance that does not converge, a contact loaded
-past the contact formula, no contact) is flagged and handed to the reference. Every run also
+past the contact formula, no contact, parts off their places that may not fit) is flagged and
+handed to the reference. Every run also
 re-solves a sample of the rest with the reference (:mod:`montecarlo.mc.audit`).
 """
 
@@ -37,20 +44,24 @@ import math
 import numpy as np
 from numba import njit
 
+from ..model import contact
 from ..model.envelope import contact_lobe
 from ..model.geometry import Drive
 from ..model.kinematics import ARCMIN_PER_RAD, ARCSEC_PER_RAD
-from ..model.loaded import CARRYING, FIGURES, Load, law_coefficients, ring_contacts, solve_loaded_or_nan
+from ..model.loaded import CARRYING, FIGURES, Load, contact_arm, law_coefficients, ring_contacts, solve_loaded_or_nan
+from ..model.places import ROOM, Placement
 from ..numerics.threads import in_slices
-from .solver import bore_phases, tabulated_errors
+from .solver import bore_phases, place_array, tabulated_errors
 
 ANGLES_PER_PITCH = 4  # input angles per ring-pin pitch: the reference's grid
 LEVELS = 512  # profile-error levels of the tables (128 left 9e-5 in a loaded TE; 512: 1e-7 at most)
 _ITERATIONS = 60  # of one balance
 TOLERANCE = 1e-10  # relative, of the turn (and of the torque, for the residual and every force's moment)
-OK, OVERLOAD, NO_CONVERGENCE, NO_CONTACT = 0, 1, 2, 3
+OK, OVERLOAD, NO_CONVERGENCE, NO_CONTACT, CROWDED = 0, 1, 2, 3, 4
 STATUS = {OVERLOAD: "contact past the line-contact formula", NO_CONVERGENCE: "balance did not converge",
-          NO_CONTACT: "no ring pin can carry"}  # fmt: skip
+          NO_CONTACT: "no ring pin can carry",
+          CROWDED: "parts off their places that may not fit, or a pin on a lobe the tables do not have"}  # fmt: skip
+_PLACE_MARGIN = 1.5  # widens the single-contact bound of the tables' pruning for pins off their places
 _COLUMNS = 8  # kernel output: LM, stiffness, TE max, TE min, F max, pins min, pins max, status
 
 
@@ -65,13 +76,27 @@ class LoadedSolver:
         Largest profile error any lobe will have [mm].
     angles_per_pitch : int
         Input angles per ring-pin pitch over one turn: the reference's grid.
+    place_limit : float
+        Largest distance a ring pin will sit off its place relative to the disc's centre (its
+        own displacement and the eccentricity's error) [mm]: the tables then run from
+        ``−place_limit`` to ``profile_limit + place_limit``, which bound such a pin's contact.
     """
 
-    def __init__(self, drive: Drive, load: Load, profile_limit: float, angles_per_pitch: int = ANGLES_PER_PITCH):
+    def __init__(
+        self,
+        drive: Drive,
+        load: Load,
+        profile_limit: float,
+        angles_per_pitch: int = ANGLES_PER_PITCH,
+        place_limit: float = 0.0,
+    ):
         if not profile_limit > 0:
             raise ValueError("profile_limit must be positive")
+        if not place_limit >= 0:
+            raise ValueError("place_limit must not be negative")
         self.drive, self.load = drive, load
         self.profile_limit = float(profile_limit)
+        self.place_limit = float(place_limit)
         self.angles_per_pitch = angles_per_pitch
         self.parallel = True
         self._build()
@@ -82,7 +107,11 @@ class LoadedSolver:
         rows = n * per_pitch
         self.spacing = 2 * np.pi / rows
         base = np.arange(per_pitch) * self.spacing
-        levels = np.linspace(0.0, self.profile_limit, LEVELS + 1)
+        # A pin off its place by w has its contact between the designed pin's at δ − w and
+        # δ + w (docs/model.md §7.2): the tables reach that far beyond the largest error (below
+        # the smallest, δ − w < 0, the fast path hands the sample to the reference).
+        high = self.profile_limit + self.place_limit
+        levels = np.linspace(0.0, high, LEVELS + 1)
         shape = (2, per_pitch, n, LEVELS + 1)
         mu, arm, coefficient = np.empty(shape), np.empty(shape), np.empty(shape)
         linear = load.contact_law == "linear"
@@ -108,7 +137,9 @@ class LoadedSolver:
         # A pin can carry only if its lowest μ (at no error) is below the bound that some
         # contact guarantees at any error of its lobe (at the largest, μ being monotone):
         # per direction and angle of the pitch, whose rows every pitch repeats, pins one on.
-        guaranteed = np.where(np.isfinite(spread[..., -1]), mu[..., -1] + spread[..., -1], np.inf).min(axis=-1)
+        # A pin off its place has its own arm and curvature: its single-contact bound is widened.
+        widened = spread[..., -1] * (_PLACE_MARGIN if self.place_limit > 0 else 1.0)
+        guaranteed = np.where(np.isfinite(spread[..., -1]), mu[..., -1] + widened, np.inf).min(axis=-1)
         alive = (mu[..., 0] <= guaranteed[..., None] + 1e-12) & np.isfinite(mu).any(axis=-1) & (arm > 0).any(axis=-1)
         count = alive.sum(axis=-1)  # (2, P)
         angles = np.arange(rows) * self.spacing
@@ -131,6 +162,7 @@ class LoadedSolver:
         if drive.output is not None:
             out = drive.output
             phases = np.ascontiguousarray(np.stack(bore_phases(drive, angles), axis=-1))  # (A, N_cs, 6)
+            self.bore_angles = np.ascontiguousarray([np.cos(out.bore_angles), np.sin(out.bore_angles)])
             bore_a, _ = (
                 law_coefficients(load, np.array([out.output_pin_diameter / 2]), np.array([-out.bore_diameter / 2]))
                 if not linear
@@ -139,6 +171,7 @@ class LoadedSolver:
             bore_coefficient, radius = float(bore_a[0]), out.bolt_circle_diameter / 2
         else:
             phases, bore_coefficient, radius = np.zeros((1, 1, 6)), 0.0, 1.0
+            self.bore_angles = np.zeros((2, 1))
         # One record per contact and level, (μ, arm, coefficient, the single-contact bound's
         # turn beyond the level: μ at the next level plus the spread), read together.
         flat = (-1, LEVELS + 1)
@@ -160,9 +193,15 @@ class LoadedSolver:
                 pair[d, row, :c] = (pins[d, row, :c] * drive.z1 + lobes[d, row, :c])[order]
         self.tables = (np.ascontiguousarray(records), ids, count.astype(np.int64), pair, nominal, phases)
         rated = load.rated_torque_nm * 1000.0
+        # The hertz law's A of a pin off its place, from its contact's curvature
+        # (law_coefficients, in the kernels): A = c/(πb)·(size − 2 ln(4ρ/(πbE*))).
+        c = (1.0 - load.poisson_ratio**2) / load.youngs_modulus_mpa
+        width = np.pi * load.face_width_mm
         self.parameters = np.array([
-            self.spacing, per_pitch, n, drive.z1, self.profile_limit / LEVELS, LEVELS, b_law, bore_coefficient,
+            self.spacing, per_pitch, n, drive.z1, high / LEVELS, LEVELS, b_law, bore_coefficient,
             radius, drive.eccentricity, load.test_torque * 1000.0, rated / 2, rated,
+            drive.pin_radius, drive.pin_circle_radius, 0.0 if linear else c / width, width / (2.0 * c),
+            1.0 / load.contact_stiffness_n_per_mm if linear else 0.0,
         ], dtype=float)  # fmt: skip
 
     def solve(
@@ -171,6 +210,7 @@ class LoadedSolver:
         bore_error: np.ndarray | None = None,
         *,
         ring_error: np.ndarray | None = None,
+        placement: Placement | None = None,
         fallback: bool = True,
     ) -> dict:
         """The loaded figures of each sample, as :func:`montecarlo.model.loaded.solve_loaded`
@@ -178,8 +218,10 @@ class LoadedSolver:
 
         ``profile_error`` ``(S, z1)``, ``bore_error`` ``(S, N_cs)`` beyond the designed
         clearance and ``ring_error`` ``(S, N)`` [mm], every offset a pin meets on a lobe in
-        ``[0, profile_limit]``. A sample the reference cannot solve either (a contact past
-        the line-contact formula) has NaN figures.
+        ``[0, profile_limit]``; ``placement``, parts off their places (a ring pin within
+        ``place_limit`` of its place relative to the disc's centre). A sample the reference
+        cannot solve either (a contact past the line-contact formula, parts that do not fit)
+        has NaN figures.
         """
         drive = self.drive
         delta, ring = tabulated_errors(profile_error, drive.z1, self.profile_limit, ring_error, drive.ring_pins)
@@ -192,8 +234,9 @@ class LoadedSolver:
             clearance = np.ascontiguousarray(errors + drive.designed_bore_clearance)
         else:
             errors, clearance = None, np.zeros((s, 1))
+        places, _ = place_array(drive, placement, s, bores, self.place_limit)
         out = np.full((s, _COLUMNS), np.nan)
-        arrays = (*self.tables, self.parameters, delta, ring, clearance, bores)
+        arrays = (*self.tables, self.parameters, self.bore_angles, delta, ring, places, clearance, bores)
 
         def part(first: int, last: int) -> None:
             _solve_range(*arrays, out, np.int64(first), np.int64(last))
@@ -221,6 +264,7 @@ class LoadedSolver:
                     self.load,
                     self.angles_per_pitch,
                     None if ring_error is None else ring[rows],
+                    None if placement is None else placement[rows],
                 )
                 if fallback
                 else {name: np.nan for name in FIGURES}
@@ -408,6 +452,14 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
         first = min(first, own) if side > 0 else max(first, own)
         arm[j] = (radius + g) * radius * sine / c
         law[j] = coefficient
+    turn, status = _carry(n_bores, first, side, gap, arm, law, b_law, torque, force, logs)
+    return lam + first + side * turn, status
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _carry(n_bores, first, side, gap, arm, law, b_law, torque, force, logs):
+    """The flange's turn beyond its first bore contact ``first`` that carries ``torque``
+    (:func:`_balance`), each bore's own contact angle in ``gap`` and its arm in ``arm``."""
     # In the order of their gaps (insertion: eight or so bores).
     for j in range(n_bores):
         g, a = side * (gap[j] - first), arm[j]
@@ -416,17 +468,133 @@ def _output(phases, row, lam, reach, radius, side, coefficient, b_law, torque, n
             gap[i], arm[i] = gap[i - 1], arm[i - 1]
             i -= 1
         gap[i], arm[i] = g, a
-    turn, status = _balance(n_bores, gap, arm, law, b_law, torque, force, logs)
+    return _balance(n_bores, gap, arm, law, b_law, torque, force, logs)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _output_placed(placed, phi, lam, reach, side, coefficient, b_law, torque, n_bores, centre, z1, gap, arm, law,
+                   force, logs):  # fmt: skip
+    """:func:`_output` with the bores, their pins or the eccentric off their places, from the
+    as-built centres (``placed``: each bore's centre on the disc, its pin's on the flange and
+    that pin's distance from the output axis; the disc's centre ``centre`` from the input
+    axis), as :func:`montecarlo.model.mechanism.bore_limits` has them: bore ``j`` allows
+    ``m ± h``, ``cos h = (|A|² + |P|² − c²)/(2|A||P|)``, and its contact's lever arm about the
+    output axis is ``|A||P| sin h / c``. CROWDED where a bore holds its pin at no angle."""
+    disc = lam - phi / z1
+    cd, sd = math.cos(disc), math.sin(disc)
+    ox, oy = centre * math.cos(phi), centre * math.sin(phi)
+    first = np.inf if side > 0 else -np.inf
+    for j in range(n_bores):
+        bx, by, px, py, length = placed[j, 0], placed[j, 1], placed[j, 2], placed[j, 3], placed[j, 4]
+        ax, ay = ox + cd * bx - sd * by, oy + sd * bx + cd * by  # A_j = O2 + Rot(φ2) b_j
+        distance = math.sqrt(ax * ax + ay * ay)
+        g = distance - length
+        c = reach[j]
+        share = (c - g) * (c + g) / (4.0 * distance * length)  # sin²(h/2), the law of cosines
+        if 1.0 - 2.0 * share > 1.0 + 1e-12:  # as the reference's strict bores
+            return np.nan, CROWDED
+        share = min(max(share, 0.0), 1.0)
+        x = math.sqrt(share)
+        half, sine = 2.0 * math.asin(x), 2.0 * x * math.sqrt(1.0 - share)
+        own = math.atan2(ay * px - ax * py, ax * px + ay * py) + phi / z1 - lam + side * half
+        gap[j] = own
+        first = min(first, own) if side > 0 else max(first, own)
+        arm[j] = distance * length * sine / c
+        law[j] = coefficient
+    turn, status = _carry(n_bores, first, side, gap, arm, law, b_law, torque, force, logs)
     return lam + first + side * turn, status
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _alone(arm, coefficient, b_law, torque):
+    """The turn beyond a contact's gap at which it alone carries ``torque`` (∞ where it
+    cannot: no arm, or past the line-contact formula)."""
+    if not arm > 0.0:
+        return np.inf
+    f = torque / arm
+    if b_law == 0.0:
+        return f * coefficient / arm
+    log_f = math.log(f)
+    if coefficient - b_law - b_law * log_f <= 0.0:
+        return np.inf
+    return f * (coefficient - b_law * log_f) / arm
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _pin_placed(parameters, d, phi, k, offsets, pin_x, pin_y, centre, turn, last, trig):
+    """The exact contact of ring pin ``k`` off its place at input angle ``phi``
+    (:func:`montecarlo.model.contact.placed_valley`, the reference's), warm-started from its
+    last one: ``μ``, the contact's lever arm, its law's coefficient ``A`` (of the profile's
+    curvature there, as :func:`montecarlo.model.loaded.law_coefficients`), the lobe met and
+    whether it touches at all. ``trig``: the cosine and sine of ``φ1`` and ``φ1/z1``."""
+    n, z1, e = parameters[2], parameters[3], parameters[9]
+    rp, r = parameters[13], parameters[14]
+    direction = 1 if d == 0 else -1
+    start = np.nan
+    if abs(phi - last[d, k, 2]) <= 2.0 * parameters[0]:  # the last contact's, moved on
+        start = last[d, k, 0] + last[d, k, 1] * (phi - last[d, k, 2])
+    result, lobe = contact.placed_valley(z1, n, r, e, direction, phi, k, offsets[k], 0.0, pin_x[k], pin_y[k], centre,
+                                         start, trig[0], trig[1], trig[2], trig[3], turn)  # fmt: skip
+    if not result[2] or not math.isfinite(result[0]):
+        return np.inf, 0.0, 0.0, lobe, False
+    last[d, k, 0], last[d, k, 1], last[d, k, 2] = result[3], result[4], phi
+    arm, curvature = contact_arm(n, r, e, rp, result[3], offsets[k, lobe])
+    if math.isnan(arm):
+        arm = 0.0
+    curvature = r if math.isnan(curvature) else min(max(curvature, -r), r)
+    if parameters[15] == 0.0:  # the linear law
+        coefficient = parameters[17]
+    else:
+        relative = 1.0 / (1.0 / rp + 1.0 / curvature)
+        size = 2.0 * math.log(4.0 * rp) - 1.0 + 2.0 * math.log(4.0 * abs(curvature)) - 1.0
+        coefficient = parameters[15] * (size - 2.0 * math.log(4.0 * relative / parameters[16]))
+    return direction * result[0], arm, coefficient, lobe, True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound, bores, bore_bound):
+    """Sample ``s``'s parts off their places (``places`` row ``s``, the fast path's
+    :data:`montecarlo.fast.kernels.PLACE_COLUMNS` layout, or none): each ring pin's centre
+    and how far it moved relative to the disc's centre (``bound``, 0 in place), each bore's
+    centre on the disc, its pin's on the flange and how far the three moved in all. Returns
+    whether any part moved, the disc centre's distance from the input axis, the ring's turn
+    and whether the bores must be solved from their centres."""
+    e, r, radius = parameters[9], parameters[14], parameters[8]
+    if places.shape[1] == 0:
+        return False, e, 0.0, False
+    row = places[s]
+    moved = False
+    for i in range(row.size):
+        moved |= row[i] != 0.0
+    if not moved:
+        return False, e, 0.0, False
+    shift = row[2 * n]  # the eccentricity's error
+    for k in range(n):
+        pin_x[k], pin_y[k] = contact.placed(r, parameters[2], k, row[k], row[n + k])
+        size = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
+        bound[k] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+    has_bores = row.size > 2 * n + 1
+    for j in range(n_bores):
+        c, si = bore_angles[0, j], bore_angles[1, j]
+        br = row[2 * n + 1 + j] if has_bores else 0.0
+        bt = row[2 * n + 1 + n_bores + j] if has_bores else 0.0
+        pr = row[2 * n + 1 + 2 * n_bores + j] if has_bores else 0.0
+        pt = row[2 * n + 1 + 3 * n_bores + j] if has_bores else 0.0
+        bores[j, 0], bores[j, 1] = (radius + br) * c - bt * si, (radius + br) * si + bt * c
+        bores[j, 2], bores[j, 3] = (radius + pr) * c - pt * si, (radius + pr) * si + pt * c
+        bores[j, 4] = math.sqrt(bores[j, 2] ** 2 + bores[j, 3] ** 2)
+        bore_bound[j] = math.sqrt(br * br + bt * bt) + math.sqrt(pr * pr + pt * pt) + abs(shift)
+    turn = contact.ring_turn(parameters[3], r, row[n : 2 * n])
+    return True, e + shift, turn, shift != 0.0 or has_bores
+
+
 @njit(cache=True, nogil=True, error_model="numpy")  # a 0/0 is a NaN, flagged, never an exception
-def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, ring, clearance, with_bores, out,
-                 first, last):  # fmt: skip
+def _solve_range(records, ids, count, pair, nominal, phases, parameters, bore_angles, delta, ring, places, clearance,
+                 with_bores, out, first, last):  # fmt: skip
     """Loaded figures of samples ``first .. last − 1`` into ``out`` (see ``_COLUMNS``)."""
     per_pitch, n = int(parameters[1]), int(parameters[2])
     step, levels, b_law, bore_coefficient = parameters[4], int(parameters[5]), parameters[6], parameters[7]
-    radius, e = parameters[8], parameters[9]
+    radius, e, z1 = parameters[8], parameters[9], parameters[3]
     torques = parameters[10:13]  # test, rated / 2, rated [N·mm]
     rows = n * per_pitch
     n_bores = clearance.shape[1]
@@ -439,6 +607,13 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, 
     reach = np.empty(n_bores)
     bore_gap, bore_arm, bore_law = np.empty(n_bores), np.empty(n_bores), np.empty(n_bores)
     bore_force, bore_logs = np.empty(n_bores), np.empty(n_bores)
+    # A sample's parts off their places (_placing): pins' centres, how far each moved, their
+    # offsets on every lobe, each pin's last exact contact per direction (θ, dθ/dφ1, φ1), the
+    # exact arm and coefficient of each candidate, the bores' centres and how far they moved.
+    pin_x, pin_y, bound, offsets = np.empty(n), np.empty(n), np.zeros(n), np.empty((n, z))
+    last_contact, trig = np.empty((2, n, 3)), np.empty(4)
+    exact_arm, exact_law = np.empty(n), np.empty(n)
+    placed_bores, bore_bound = np.empty((n_bores, 5)), np.empty(n_bores)
     for s in range(first, last):
         for k in range(n):
             for j in range(z):
@@ -451,25 +626,71 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, 
         play, stiffness, te_max, te_min, force_max = -np.inf, np.inf, -np.inf, np.inf, 0.0
         pins_min, pins_max = n + 1, -1
         status = OK
+        moved, centre, turn, bores_moved = _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y,
+                                                    bound, placed_bores, bore_bound)  # fmt: skip
+        if moved:
+            # Parts that may not fit go to the reference, which judges them: a pin's offset on
+            # a lobe below how far it moved, a bore's clearance below how far it and its pin did.
+            last_contact[:, :, 2] = np.inf
+            for k in range(n):
+                for j in range(z):
+                    offsets[k, j] = delta[s, j] + ring[s, k]
+                    if bound[k] > 0.0 and offsets[k, j] < bound[k]:
+                        status = CROWDED
+            for j in range(n_bores):
+                if with_bores and bore_bound[j] > clearance[s, j]:
+                    status = CROWDED
         for row in range(rows):
+            if status != OK:
+                break
+            phi = row * parameters[0]
+            if moved:
+                trig[0], trig[1] = math.cos(phi), math.sin(phi)
+                trig[2], trig[3] = math.cos(phi / z1), math.sin(phi / z1)
             for d in range(2):
                 # Pins that can carry: below the turn at which one contact alone would; in
-                # the order of their μ at no error, which no error lowers.
+                # the order of their μ at no error, which no error lowers. A pin off its place by
+                # w lies above the designed pin's μ at δ − w (docs/model.md §7.2); those below the
+                # bound so far are solved exactly, and each exact contact bounds the turn itself.
                 threshold = np.inf
                 alive = count[d, row % per_pitch]
                 read = 0
+                heaviest_torque = torques[2] if d == 0 else torques[0]
                 for i in range(alive):
                     if nominal[d, row, i] > threshold + 1e-12:
                         break
-                    r = records[ids[d, row, i], level[pair[d, row, i]]]
+                    p = pair[d, row, i]
+                    read += 1
+                    if moved and bound[p // z] > 0.0:
+                        k = p // z
+                        lv = min(int((offsets[k, p % z] - bound[k]) / step), levels)
+                        if records[ids[d, row, i], lv, 0] > threshold + 1e-12:
+                            below[i] = np.inf
+                            continue
+                        mu, a, c, met, exists = _pin_placed(parameters, d, phi, k, offsets, pin_x, pin_y, centre,
+                                                            turn, last_contact, trig)  # fmt: skip
+                        if exists and met != p % z:
+                            status = CROWDED
+                            break
+                        below[i], exact_arm[i], exact_law[i] = mu, a, c
+                        if exists:
+                            threshold = min(threshold, mu + _alone(a, c, b_law, heaviest_torque))
+                        continue
+                    r = records[ids[d, row, i], level[p]]
                     below[i] = r[0]
                     threshold = min(threshold, r[3])
-                    read += 1
+                if status != OK:
+                    break
                 m_count = 0
                 lowest = np.inf
                 for i in range(read):
                     y0 = below[i]
                     if not y0 <= threshold + 1e-12:
+                        continue
+                    if moved and bound[pair[d, row, i] // z] > 0.0:  # exact
+                        cand_mu[m_count], cand_arm[m_count], cand_law[m_count] = y0, exact_arm[i], exact_law[i]
+                        lowest = min(lowest, y0)
+                        m_count += 1
                         continue
                     c = ids[d, row, i]
                     p = pair[d, row, i]
@@ -512,7 +733,11 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, 
                         status = st
                         break
                     lam = sign * (lowest + psi)  # the disc's rotation from nominal
-                    if with_bores:
+                    if with_bores and bores_moved:
+                        value, st = _output_placed(placed_bores, phi, lam, reach, sign, bore_coefficient, b_law, torque,
+                                                   n_bores, centre, z1, bore_gap, bore_arm, bore_law, bore_force,
+                                                   bore_logs)  # fmt: skip
+                    elif with_bores:
                         value, st = _output(phases, row, lam, reach, radius, sign, bore_coefficient, b_law, torque,
                                             n_bores, bore_gap, bore_arm, bore_law, bore_force, bore_logs)  # fmt: skip
                         if st != OK:
@@ -534,6 +759,9 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, delta, 
                 if status != OK:
                     break
             if status != OK:
+                break
+            if moved and angle[0] - angle[1] < -ROOM:  # parts that stand into each other: the reference's to judge
+                status = CROWDED
                 break
             play = max(play, angle[0] - angle[1])
             stiffness = min(stiffness, (torques[2] - torques[1]) / 1000.0 / (angle[3] - angle[2]))

@@ -115,6 +115,35 @@ def bore_phases(drive: Drive, phi: np.ndarray) -> tuple[np.ndarray, ...]:
     return m, m1, m2, g, g1, g2
 
 
+def place_array(
+    drive: Drive, placement: Placement | None, cases: int, bores: bool, place_limit: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The kernels' ``places`` ``(S, 2N + 1 [+ 4 N_cs])`` (``(S, 0)`` for none), checked
+    against ``place_limit``; and how far each bore, its pin and the eccentric moved in all
+    ``(S, N_cs)`` [mm], which widens the bores' tables."""
+    if placement is None:
+        return np.zeros((cases, 0)), np.zeros((cases, 1))
+    if placement.cases != cases:
+        raise ValueError(f"placement has {placement.cases} cases, profile_error {cases}")
+    shift = np.abs(placement.eccentricity_error)
+    pins = np.hypot(placement.pin_radial, placement.pin_tangential) + shift[:, None]
+    if pins.max(initial=0.0) > place_limit * (1 + 1e-12):
+        raise ValueError(
+            f"a ring pin sits {pins.max():.3g} mm off its place relative to the disc's centre, beyond this "
+            f"table's place_limit of {place_limit:.3g} mm"
+        )
+    parts = [placement.pin_radial, placement.pin_tangential, placement.eccentricity_error[:, None]]
+    moved = np.zeros((cases, 1))
+    if bores and placement.bores_moved:
+        parts += [placement.bore_radial, placement.bore_tangential, placement.output_pin_radial,
+                  placement.output_pin_tangential]  # fmt: skip
+        bore = np.hypot(placement.bore_radial, placement.bore_tangential)
+        moved = bore + np.hypot(placement.output_pin_radial, placement.output_pin_tangential) + shift[:, None]
+    elif bores:
+        moved = np.repeat(shift[:, None], drive.output.output_pins, axis=1)
+    return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=float), moved
+
+
 _NO_BORES = kernels.BoreTables(np.zeros((1, 1, 6)), np.array([0.0, 1.0]), np.zeros((1, 1, kernels.LEVELS + 1, 4)))
 
 
@@ -449,33 +478,6 @@ class FastSolver:
             bounds=np.ascontiguousarray(np.stack(bounds, axis=-1)),
         )
 
-    def _places(self, placement: Placement | None, cases: int, bores: bool) -> tuple[np.ndarray, np.ndarray]:
-        """The kernels' ``places`` ``(S, 2N + 1 [+ 4 N_cs])`` (``(S, 0)`` for none), checked
-        against ``place_limit``; and how far each bore, its pin and the eccentric moved in all
-        ``(S, N_cs)`` [mm], which widens the bores' tables."""
-        drive = self.drive
-        if placement is None:
-            return np.zeros((cases, 0)), np.zeros((cases, 1))
-        if placement.cases != cases:
-            raise ValueError(f"placement has {placement.cases} cases, profile_error {cases}")
-        shift = np.abs(placement.eccentricity_error)
-        pins = np.hypot(placement.pin_radial, placement.pin_tangential) + shift[:, None]
-        if pins.max(initial=0.0) > self.place_limit * (1 + 1e-12):
-            raise ValueError(
-                f"a ring pin sits {pins.max():.3g} mm off its place relative to the disc's centre, beyond this "
-                f"table's place_limit of {self.place_limit:.3g} mm"
-            )
-        parts = [placement.pin_radial, placement.pin_tangential, placement.eccentricity_error[:, None]]
-        moved = np.zeros((cases, 1))
-        if bores and placement.bores_moved:
-            parts += [placement.bore_radial, placement.bore_tangential, placement.output_pin_radial,
-                      placement.output_pin_tangential]  # fmt: skip
-            bore = np.hypot(placement.bore_radial, placement.bore_tangential)
-            moved = bore + np.hypot(placement.output_pin_radial, placement.output_pin_tangential) + shift[:, None]
-        elif bores:
-            moved = np.repeat(shift[:, None], drive.output.output_pins, axis=1)
-        return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=float), moved
-
     def solve(
         self,
         profile_error: np.ndarray,
@@ -521,7 +523,7 @@ class FastSolver:
             raise ValueError(f"bore_error must have shape ({s}, {drive.output.output_pins})")
         # The kernels take each bore's whole radial clearance: designed plus error.
         clearance = bore_error + drive.designed_bore_clearance if bores else np.zeros((s, 1))
-        places, moved = self._places(placement, s, bores)
+        places, moved = place_array(drive, placement, s, bores, self.place_limit)
         if bores:
             # A bore, its pin or the eccentric off their places by D in all: its range lies
             # between the designed bore's with D less and D more clearance (the kernels' bounds).

@@ -457,15 +457,11 @@ def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object
 
 def _check_places(reader: _Reader, study: Study) -> None:
     """The parts' places against what the drive leaves room for: nothing large against the
-    eccentricity, no ring pin standing into a disc, no output pin jammed in its bore, nothing
-    the loaded drive's fast path lacks. A refusal names the part that takes most of the room."""
+    eccentricity, no ring pin standing into a disc, no output pin jammed in its bore. A refusal
+    names the part that takes most of the room."""
     if not study.places_toleranced:
         return
     drive = study.drive
-    if study.load is not None:
-        key = next(f"tolerances.{k}" for k in PLACE_KEYS if k in _given(study))
-        raise reader.fail(key, "parts off their places are not in the loaded drive's fast path yet: leave out the "
-                               "[load] table, or the places")  # fmt: skip
     for fit, diameter, name in ((study.pin_circle_fit, 2 * drive.pin_circle_radius, "pin_circle_fit"),
                                 (study.bolt_circle_fit, drive.output.bolt_circle_diameter if drive.output else 0.0,
                                  "bolt_circle_fit")):  # fmt: skip
@@ -511,16 +507,6 @@ def _check_places(reader: _Reader, study: Study) -> None:
             f"all, more than the bores' least radial clearance, {least * 1000:g} µm: a pin could jam in its bore; "
             f"a bore_diameter_mm of at least {wider:.6g} (or a looser fit, or tighter places) makes room",
         )
-
-
-def _given(study: Study) -> set[str]:
-    """The place keys a study sets."""
-    fields = {
-        "pin_position_mm": study.pin_position, "pin_circle_fit": study.pin_circle_fit,
-        "eccentricity_tolerance_mm": study.eccentricity_tolerance, "bore_position_mm": study.bore_position,
-        "output_pin_position_mm": study.output_pin_position, "bolt_circle_fit": study.bolt_circle_fit,
-    }  # fmt: skip
-    return {key for key, value in fields.items() if value}
 
 
 def _bore_fit(reader: _Reader, table: dict) -> tuple[str, int | None]:

@@ -153,7 +153,7 @@ def solve_exactly(
     """
     result = solve_or_nan(study.drive, profile, bore, COMPARED, ring, placement)
     if study.load is not None:
-        loaded = solve_loaded_or_nan(study.drive, profile, bore, study.load, ring_error=ring)
+        loaded = solve_loaded_or_nan(study.drive, profile, bore, study.load, ring_error=ring, placement=placement)
         result.update(loaded)
     return result
 

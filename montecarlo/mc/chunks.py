@@ -87,9 +87,11 @@ def metrics_of(study: Study) -> tuple[str, ...]:
 
 
 def loaded_solver(study: Study) -> LoadedSolver | None:
-    """The study's loaded fast solver (tables for its drive, load and largest profile
-    error), or None for a rigid study."""
-    return None if study.load is None else LoadedSolver(study.drive, study.load, study.profile_limit)
+    """The study's loaded fast solver (tables for its drive, load, largest profile error and
+    how far its ring pins sit off their places), or None for a rigid study."""
+    if study.load is None:
+        return None
+    return LoadedSolver(study.drive, study.load, study.profile_limit, place_limit=study.place_limit)
 
 
 def run_chunk(
@@ -172,10 +174,10 @@ def run_chunk(
     info = {"fallback": int(np.count_nonzero(result["exact"]))}
     if study.load is not None:
         if loaded is not None:
-            figures = _solve_in_batches(loaded, profile, bore, ring)
+            figures = _solve_in_batches(loaded, profile, bore, ring, placement)
         else:  # every sample through the reference (``montecarlo run --solver exact``); NaN: fails every limit
             figures = {
-                **solve_loaded_or_nan(drive, profile, bore, study.load, ring_error=ring),
+                **solve_loaded_or_nan(drive, profile, bore, study.load, ring_error=ring, placement=placement),
                 "loaded_exact": np.ones(len(profile), bool),
             }
         columns.update({name: figures[name] for name in LOADED})
@@ -203,8 +205,7 @@ def _solve_in_batches(
     placement: Placement | None = None,
 ) -> dict:
     """A fast solver (rigid or loaded) over ``SOLVE_BATCH`` samples at a time, so that a chunk's memory stays
-    bounded whatever its size. Samples are solved independently: batching changes nothing. The
-    loaded solver takes no places (a study with places has no load, :mod:`montecarlo.io.study`)."""
+    bounded whatever its size. Samples are solved independently: batching changes nothing."""
 
     def part(array, i: int):
         return None if array is None else array[i : i + SOLVE_BATCH]

@@ -215,16 +215,23 @@ def _ring_contacts(z1, n, r, e, rp, direction, angles, delta, radial, tangential
             if not exists or not math.isfinite(lam):
                 rotation[a, k], arm[a, k], radius[a, k] = direction * np.inf, np.nan, np.nan
                 continue
-            gx, gy, dx, dy = contact.curve(n, r, e, theta, delta[k, lobe])
-            speed = math.sqrt(dx * dx + dy * dy)
-            step = 1e-6
-            _, _, ax, ay = contact.curve(n, r, e, theta + step, delta[k, lobe])
-            _, _, bx, by = contact.curve(n, r, e, theta - step, delta[k, lobe])
-            ddx, ddy = (ax - bx) / (2 * step), (ay - by) / (2 * step)
-            kappa = (dx * ddy - dy * ddx) / speed**3  # of Γ, positive where convex
             rotation[a, k] = lam
-            arm[a, k] = abs(gx * dx + gy * dy) / speed
-            radius[a, k] = (1.0 / kappa if kappa != 0.0 else np.inf) - rp  # the profile, Γ moved in by rp
+            arm[a, k], radius[a, k] = contact_arm(n, r, e, rp, theta, delta[k, lobe])
+
+
+@njit(cache=True)
+def contact_arm(n, r, e, rp, theta, delta):
+    """A ring pin's contact at curve parameter ``theta`` of a lobe offset ``delta``: the lever
+    arm of its normal about the disc centre, ``|Γ·Γ'|/|Γ'|`` [mm], and the profile's signed
+    radius of curvature there, ``1/κ − r_p`` [mm] (Γ moved in by the pin's radius)."""
+    gx, gy, dx, dy = contact.curve(n, r, e, theta, delta)
+    speed = math.sqrt(dx * dx + dy * dy)
+    step = 1e-6
+    _, _, ax, ay = contact.curve(n, r, e, theta + step, delta)
+    _, _, bx, by = contact.curve(n, r, e, theta - step, delta)
+    ddx, ddy = (ax - bx) / (2 * step), (ay - by) / (2 * step)
+    kappa = (dx * ddy - dy * ddx) / speed**3  # of Γ, positive where convex
+    return abs(gx * dx + gy * dy) / speed, (1.0 / kappa if kappa != 0.0 else np.inf) - rp
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ def loaded_solver_of(study: Study):
     """This process's loaded fast solver for the study (None for a rigid study), built once."""
     if study.load is None:
         return None
-    key = (study.drive, study.load, study.profile_limit)
+    key = (study.drive, study.load, study.profile_limit, study.place_limit)
     if key not in _WORKER_LOADED:
         _WORKER_LOADED.clear()
         _WORKER_LOADED[key] = loaded_solver(study)

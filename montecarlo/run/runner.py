@@ -45,7 +45,7 @@ from ..mc.placing import placement_of
 from ..mc.study import Study
 from ..mc.yields import next_size, passes, summarise
 from ..model.loaded import LoadError
-from ..model.places import Placement
+from ..model.places import AssemblyError, Placement
 from . import executors
 from .checkpoints import checkpoint_ok, inputs_digest, prepare_checkpoints
 from .lock import Lock
@@ -297,10 +297,10 @@ def _decide(study, cells, samples, chosen, checkpoints, chunks, folder, say) -> 
             "lost motion"
         )
         sample = focus["worst_loaded_sample"]
-        profile, bore, ring, _ = _worst_errors(study, checkpoints, chunks, focus, sample)  # (no places under load)
+        profile, bore, ring, placement = _worst_errors(study, checkpoints, chunks, focus, sample)
         try:
-            decisions["loaded"] = catalogue_view(study, profile, bore, sample, focus, ring)
-        except (LoadError, RuntimeError) as error:  # the answer stands; the report says why the curve is missing
+            decisions["loaded"] = catalogue_view(study, profile, bore, sample, focus, ring, placement)
+        except (LoadError, RuntimeError, AssemblyError) as error:  # the answer stands; the report says why
             decisions["loaded"] = None
             say(f"{study.name}: no twist curve: the loaded reference could not solve sample {sample} ({error})")
     return decisions
