@@ -108,13 +108,15 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 profile_zone (removed, or centred: added or removed); ISO 286 classes:
                 bore_fit ("H{grade}", "G{grade}" or "H7"), output_pin_fit ("g6"),
                 ring_pin_fit ("h5"), pin_distribution (docs/model.md §6.6); places
-                (§6.7, not with a [load]): pin_position_mm (ISO 1101 zone's
-                diameter), pin_circle_fit ("js6"), eccentricity_tolerance_mm (e ± t),
-                bore_position_mm, output_pin_position_mm, bolt_circle_fit,
-                place_distribution (uniform or normal); swept beside the profile and
-                the bores (§6.8): ring_pin_grades (ring_pin_fit "h{grade}"),
+                (§6.7): pin_position_mm (ISO 1101 zone's diameter), pin_circle_fit
+                ("js6"), eccentricity_tolerance_mm (e ± t), bore_position_mm,
+                output_pin_position_mm, bolt_circle_fit, place_distribution (uniform
+                or normal); each feature's own <feature>_distribution ("normal" or
+                { kind = "normal", cp = 1.33 }); swept beside the profile and the
+                bores (§6.8): ring_pin_grades (ring_pin_fit "h{grade}"),
                 output_pin_grades, pin_position_grades, bore_position_grades,
-                eccentricity_grades
+                eccentricity_grades, pin_circle_grades (pin_circle_fit "js{grade}"),
+                output_pin_position_grades, bolt_circle_grades
   [load]        optional, the loaded drive: rated_torque_nm, face_width_mm, test_torque_nm
                 (default 3 % of rated), contact_law (hertz or linear),
                 contact_stiffness_n_per_mm (linear), youngs_modulus_mpa, poisson_ratio
@@ -122,7 +124,8 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 confidence (0-1); with a [load]: loaded_lost_motion_arcmin [arcmin],
                 loaded_te_pp_arcsec [arcsec], torsional_stiffness_nm_per_arcmin (least)
   [cost]        profile, bore and each swept feature (ring_pin, output_pin,
-                pin_position, bore_position, eccentricity): IT grade -> relative cost
+                pin_position, bore_position, eccentricity, pin_circle,
+                output_pin_position, bolt_circle): IT grade -> relative cost
 writes <out>/<name>/: report.html, report.pdf, summary.json, samples.parquet,
 results.parquet, curves.parquet, provenance.json, study.toml; and <out>/index.html
 """

@@ -733,6 +733,57 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
     assert sobol["metrics"]["lost_motion_arcmin"]["output-pin places"]["total"] > 0
 
 
+def test_each_feature_takes_a_distribution_of_its_own(tmp_path):
+    from montecarlo.mc.placing import draw_places
+    from montecarlo.mc.sampling import place_generator
+    from montecarlo.run.records import tolerances_record
+
+    own = ('bolt_circle_fit = "js5"\npin_position_distribution = { kind = "normal", cp = 2.0 }\n'
+           'eccentricity_distribution = "normal"\nplace_distribution = "uniform"')  # fmt: skip
+    study = _placed_study(tmp_path, [('bolt_circle_fit = "js5"', own)])
+    assert study.distribution_of("pin_position").cp == 2.0 and study.distribution_of("eccentricity").cp == 1.0
+    assert study.distribution_of("bore_position").kind == "uniform"
+    places = draw_places(place_generator(study.seed, 6, 7, 0), 4000, study)
+    # Normal, σ = (t/2)/(3 cp), cut at the zone: the mean square distance 2σ² (the cut at 6σ
+    # changes nothing visible); uniform over the zone's area: (t/2)²/2.
+    half = study.pin_position / 2
+    square = places["pin_radial_mm"] ** 2 + places["pin_tangential_mm"] ** 2
+    assert square.mean() == pytest.approx(2 * (half / 6) ** 2, rel=0.05)
+    half = study.bore_position / 2
+    square = places["bore_radial_mm"] ** 2 + places["bore_tangential_mm"] ** 2
+    assert square.mean() == pytest.approx(half**2 / 2, rel=0.05)
+    # Normal within e ± t, σ = t/3 at cp = 1, truncated at 3σ: its standard deviation 0.986 σ.
+    shift = places["eccentricity_error_mm"]
+    assert shift.std() == pytest.approx(0.986 * study.eccentricity_tolerance / 3, rel=0.05)
+    record = tolerances_record(study)["distributions"]
+    assert record["pin_position"] == {"kind": "normal", "cp": 2.0, "cpk": None}
+    assert record["bore_position"] == {"kind": "uniform"} and "ring_pin" not in record
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ('pin_position_distribution = "worst"', "tolerances.pin_position_distribution: must be uniform, normal"),
+        ('pin_position_distribution = { kind = "normal", cpk = 1.0 }',
+         "tolerances.pin_position_distribution.cpk: is not a key here; use cp, kind"),
+        ('pin_position_distribution = { kind = "normal", cp = 40.0 }',
+         "tolerances.pin_position_distribution.cp: must lie between 0.1 and 10"),
+        ("pin_position_distribution = 3", "tolerances.pin_position_distribution: must be text or a table"),
+        ('ring_pin_distribution = "normal"', "tolerances.ring_pin_distribution: spreads a feature the study does "
+                                             "not tolerance"),
+        ('ring_pin_distribution = { kind = "normal", cp = 1.0, cpk = 2.0 }',
+         "tolerances.ring_pin_distribution: cpk must be positive and at most cp"),
+    ],
+)  # fmt: skip
+def test_a_bad_feature_distribution_is_one_line_naming_the_key(tmp_path, line, message):
+    from montecarlo.errors import StudyError
+
+    extra = 'bolt_circle_fit = "js5"\n' + line + ('\nring_pin_fit = "h6"' if "cpk = 2.0" in line else "")
+    with pytest.raises(StudyError) as caught:
+        _placed_study(tmp_path, [('bolt_circle_fit = "js5"', extra)], "x.toml")
+    assert message in str(caught.value) and len(str(caught.value).splitlines()) == 1
+
+
 def test_a_loaded_study_with_places_has_the_references_loaded_figures(tmp_path):
     from montecarlo.mc.audit import solve_exactly
     from montecarlo.mc.chunks import Chunk, fast_solver, loaded_solver, run_chunk, solver_errors

@@ -47,6 +47,21 @@ def test_a_swept_grade_is_the_study_at_that_grade(tmp_path):
     assert len(combinations(study)) == 24 > FULL_SWEEP
 
 
+def test_circles_and_output_pin_positions_are_swept_too(tmp_path):
+    swept = ('bore_grades = [7]\npin_circle_fit = "js{grade}"\npin_circle_grades = [5, 6]\n'
+             'bolt_circle_fit = "JS{grade}"\nbolt_circle_grades = [6, 7]\n'
+             "output_pin_position_grades = [5, 6]")  # fmt: skip
+    study = _study(tmp_path, swept)
+    assert [name for name, _ in study.sweep] == ["pin_circle", "output_pin_position", "bolt_circle"]
+    fixed = study.at({"pin_circle": 5, "output_pin_position": 6, "bolt_circle": 7})
+    assert fixed.name == "small-pc5-opp6-bc7"
+    assert (fixed.pin_circle_fit, fixed.bolt_circle_fit) == ("js5", "JS7")
+    # js5 on the 52 mm pin circle: ±6.5 µm on the diameter, ±3.25 µm on the radius (ISO 286-2).
+    assert fixed.pin_circle_range == pytest.approx((-0.00325, 0.00325))
+    assert fixed.output_pin_position == standard_tolerance(6, study.drive.output.bolt_circle_diameter)
+    assert fixed.features == ("pin_circle", "output_pin_position", "bolt_circle")
+
+
 def _fake_run(study, runs):
     """A run whose answer is a known function of the swept grades: each grade coarser than the
     finest needs one more unit of profile and bore cost; beyond four such steps nothing meets
@@ -100,6 +115,14 @@ def test_many_combinations_are_searched_by_coordinate_descent_to_the_cheapest(tm
          "\n[cost]\nring_pin = { IT5 = 1.0 }\n", "cost.ring_pin: gives no cost for IT6"),
         ("bore_grades = [7]\npin_position_grades = [3, 9]", "",
          "nearer the disc's centre"),  # IT9 of the pin circle's 52 mm: 37 µm, beyond the 10 µm of room
+        ('bore_grades = [7]\npin_circle_fit = "js6"\npin_circle_grades = [5, 6]', "",
+         'tolerances.pin_circle_grades: needs tolerances.pin_circle_fit with a letter and "{grade}", e.g. "js{grade}"'),
+        ('bore_grades = [7]\nbolt_circle_fit = "q{grade}"\nbolt_circle_grades = [5]', "",
+         "tolerances.bolt_circle_fit: 'q{grade}' is not an ISO 286 tolerance class"),
+        ("bore_grades = [7]\noutput_pin_position_mm = 0.004\noutput_pin_position_grades = [5]", "",
+         "tolerances.output_pin_position_grades: and tolerances.output_pin_position_mm both give the zone"),
+        ('bore_grades = [7]\npin_circle_fit = "js{grade}"\npin_circle_grades = [5, 12]', "",
+         "tolerances.pin_circle_grades: a ring pin can come"),  # js12 of 52 mm: ±150 µm on the diameter
     ],
 )  # fmt: skip
 def test_a_sweep_that_cannot_be_run_is_refused_in_one_line(tmp_path, swept, extra, message):

@@ -218,7 +218,8 @@ def allowable_for_yield(
     pins = draw_pins(
         pin_generator(study.seed, 1, 1, 10**8), samples, drive.ring_pins, bores,
         study.ring_pin_range if "ring_pin_error_mm" in wanted else None,
-        study.output_pin_range if "output_pin_error_mm" in wanted else None, study.pin_distribution,
+        study.output_pin_range if "output_pin_error_mm" in wanted else None, study.distribution_of("ring_pin"),
+        study.distribution_of("output_pin"),
     )  # fmt: skip
     # Parts off their places, likewise drawn once (held as the zones widen).
     placement = None

@@ -105,10 +105,11 @@ def sobol_contributions(
     ring = None
     if rings:
         low, high = study.ring_pin_range
-        ring = low + (high - low) * study.pin_distribution.quantile(u[:, first : first + rings])
+        ring = low + (high - low) * study.distribution_of("ring_pin").quantile(u[:, first : first + rings])
     if outputs:
         low, high = study.output_pin_range
-        bore = bore + low + (high - low) * study.pin_distribution.quantile(u[:, first + rings : pins_end])
+        spread = study.distribution_of("output_pin")
+        bore = bore + low + (high - low) * spread.quantile(u[:, first + rings : pins_end])
     placement = placement_of(study, places_from_uniform(study, u[:, pins_end:])) if pins_end < len(groups) else None
     result = solver.solve(np.minimum(profile, solver.profile_limit), bore, ring_error=ring, placement=placement)
     cap = FLUCTUATION_CAP * study.limits.fluctuation_percent

@@ -16,9 +16,11 @@ and what is wrong. Tables and keys::
                   "centred" on it: material added or removed, ±δ_max/2); the parts' places
                   (docs/model.md §6.7): pin_position_mm, pin_circle_fit,
                   eccentricity_tolerance_mm, bore_position_mm, output_pin_position_mm,
-                  bolt_circle_fit, place_distribution; swept beside the profile and the
-                  bores (§6.8): ring_pin_grades, output_pin_grades, pin_position_grades,
-                  bore_position_grades, eccentricity_grades
+                  bolt_circle_fit, place_distribution; each feature's own
+                  <feature>_distribution; swept beside the profile and the bores (§6.8):
+                  ring_pin_grades, output_pin_grades, pin_position_grades,
+                  bore_position_grades, eccentricity_grades, pin_circle_grades,
+                  output_pin_position_grades, bolt_circle_grades
     [load]        rated_torque_nm, face_width_mm, test_torque_nm, contact_law,
                   contact_stiffness_n_per_mm, youngs_modulus_mpa, poisson_ratio (optional:
                   the loaded drive, docs/model.md §8)
@@ -39,7 +41,7 @@ from pathlib import Path
 
 from ..errors import StudyError
 from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
-from ..mc.study import MAX_COST, MAX_SAMPLES, SWEPT, Limits, Study, default_cost, samples_problem
+from ..mc.study import FITTED, MAX_COST, MAX_SAMPLES, PLACED, SWEPT, Limits, Study, default_cost, samples_problem
 from ..model.fits import limit_deviations, parse_class
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
@@ -64,6 +66,7 @@ KEYS = {
         "profile_grades", "bore_grades", "distribution", "cp", "cpk", "tooth_to_tooth", "bore_distribution",
         "empirical_profile", "empirical_bore", "sampling", "bore_fit", "output_pin_fit", "ring_pin_fit",
         "pin_distribution", "profile_zone", *PLACE_KEYS, *(f"{name}_grades" for name in SWEPT),
+        *(f"{name}_distribution" for name in SWEPT),
     },
     "load": set(LOAD_KEYS),
     "limits": {
@@ -339,6 +342,7 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
     )
     places = _places(reader, tol, drive, path, common)
     sweep, sweep_cost = _sweep(reader, tol, cost, drive)
+    distributions = _feature_distributions(reader, tol)
     study = Study(
         path=path, text=text, name=name, title=title, seed=seed, samples=samples, drive=drive,
         profile_modification=modification, profile_grades=profile_grades, bore_grades=bore_grades,
@@ -348,8 +352,9 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         sampling=sampling, overrides=tuple(overrides), until_decided=until_decided, max_samples=max_samples,
         bore_fit=bore_letter, output_pin_fit=output_pin_fit, ring_pin_fit=ring_pin_fit,
         pin_distribution=pin_distribution, profile_centred=placement == "centred", **places, sweep=sweep,
-        sweep_cost=sweep_cost,
+        sweep_cost=sweep_cost, distributions=distributions,
     )  # fmt: skip
+    _check_distributions(reader, study)
     for grades in _extremes(study):  # each swept grade with the others at their coarsest
         fixed = study.at(grades) if grades else study
         if len(fixed.name) > 64:
@@ -366,6 +371,9 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
                 ("pin_position", "pin_position_mm"),
                 ("eccentricity", "eccentricity_tolerance_mm"),
                 ("bore_position", "bore_position_mm"),
+                ("output_pin_position", "output_pin_position_mm"),
+                ("pin_circle", "pin_circle_fit"),
+                ("bolt_circle", "bolt_circle_fit"),
             ):  # a swept zone: name the key the file gives
                 if name in grades:
                     text = text.replace(f"tolerances.{key}:", f"tolerances.{name}_grades:")
@@ -379,7 +387,7 @@ def _sweep(reader: _Reader, tol: dict, cost: dict, drive: Drive) -> tuple[tuple,
     sweep, costs = [], {}
     for name in SWEPT:
         key = f"{name}_grades"
-        fit = tol.get(f"{name}_fit") if name in ("ring_pin", "output_pin") else None
+        fit = tol.get(f"{name}_fit") if name in FITTED else None
         if key not in tol:
             if isinstance(fit, str) and "{grade}" in fit:
                 raise reader.fail(f"tolerances.{name}_fit", f"{fit!r} sweeps a grade: give tolerances.{key}")
@@ -387,19 +395,63 @@ def _sweep(reader: _Reader, tol: dict, cost: dict, drive: Drive) -> tuple[tuple,
                 raise reader.fail(f"cost.{name}", f"prices a feature the study does not sweep: give tolerances.{key}")
             continue
         grades = reader.grades(tol, "tolerances", key)
-        if name in ("ring_pin", "output_pin") and not (isinstance(fit, str) and fit.strip().endswith("{grade}")):
-            example = "h{grade}" if name == "ring_pin" else "g{grade}"
+        if name in FITTED and not (isinstance(fit, str) and fit.strip().endswith("{grade}")):
+            example = {"ring_pin": "h{grade}", "output_pin": "g{grade}"}.get(name, "js{grade}")
             raise reader.fail(f"tolerances.{key}", f'needs tolerances.{name}_fit with a letter and "{{grade}}", e.g. '
                                                    f'"{example}"')  # fmt: skip
-        fixed = {"pin_position": "pin_position_mm", "eccentricity": "eccentricity_tolerance_mm",
-                 "bore_position": "bore_position_mm"}.get(name)  # fmt: skip
+        fixed = f"{PLACED[name]}_mm" if name in PLACED else None  # the zone's own key
         if fixed in tol:
             raise reader.fail(f"tolerances.{key}", f"and tolerances.{fixed} both give the zone: give one")
-        if name in ("output_pin", "bore_position") and drive.output is None:
+        if name in ("output_pin", "bore_position", "output_pin_position", "bolt_circle") and drive.output is None:
             raise reader.fail(f"tolerances.{key}", "needs the output mechanism in [drive] (output_pins, ...)")
         sweep.append((name, grades))
         costs[name] = _costs(reader, cost, name, grades)
     return tuple(sweep), costs
+
+
+def _feature_distributions(reader: _Reader, tol: dict) -> dict[str, Distribution]:
+    """Each feature's own distribution (``<feature>_distribution``, a :data:`SWEPT` name):
+    ``"normal"`` (with the study's ``cp``) or a table ``{ kind = "normal", cp = 1.67 }``; a
+    pin's may also be ``worst`` and take a ``cpk``, a place's is centred (no worst end)."""
+    out = {}
+    for feature in SWEPT:
+        key = f"tolerances.{feature}_distribution"
+        if f"{feature}_distribution" not in tol:
+            continue
+        value = tol[f"{feature}_distribution"]
+        pin = feature in ("ring_pin", "output_pin")
+        allowed = {"kind", "cp", "cpk"} if pin else {"kind", "cp"}
+        table = isinstance(value, dict)
+        if isinstance(value, str):
+            value = {"kind": value}
+        if not isinstance(value, dict):
+            raise reader.fail(key, f'must be text or a table such as {{ kind = "normal", cp = 1.33 }}, got {value!r}')
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            raise reader.fail(f"{key}.{unknown[0]}", f"is not a key here; use {', '.join(sorted(allowed))}")
+        kinds = ("uniform", "normal", "worst") if pin else ("uniform", "normal")
+        kind = value.get("kind")
+        if kind not in kinds:
+            raise reader.fail(f"{key}.kind" if table else key, f"must be {', '.join(kinds)}, got {kind!r}")
+        cp = reader.number(value, key, "cp") if "cp" in value else reader.number(tol, "tolerances", "cp", default=1.0)
+        cpk = reader.number(value, key, "cpk") if "cpk" in value else None
+        if not pin and kind == "normal" and not 0.1 <= cp <= 10.0:
+            raise reader.fail(f"{key}.cp" if "cp" in value else "tolerances.cp",
+                              f"must lie between 0.1 and 10 for normal places, got {cp:g}")  # fmt: skip
+        try:
+            out[feature] = Distribution(kind, cp, cpk)
+        except ValueError as error:
+            raise reader.fail(key, str(error)) from None
+    return out
+
+
+def _check_distributions(reader: _Reader, study: Study) -> None:
+    """A feature's own distribution needs the feature toleranced (or swept)."""
+    for feature in study.distributions:
+        if feature not in study.features:
+            raise reader.fail(f"tolerances.{feature}_distribution",
+                              f"spreads a feature the study does not tolerance: give the {SWEPT[feature][0]}'s "
+                              f"zone or fit, or tolerances.{feature}_grades")  # fmt: skip
 
 
 def _extremes(study: Study) -> list[dict[str, int]]:
@@ -413,8 +465,8 @@ def _extremes(study: Study) -> list[dict[str, int]]:
 
 def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object) -> dict:
     """The parts' places of ``[tolerances]`` (:data:`PLACE_KEYS`) as :class:`Study` fields."""
-    given = [key for key in (*PLACE_KEYS, "pin_position_grades", "eccentricity_grades", "bore_position_grades")
-             if key in tol]  # fmt: skip
+    given = [key for key in (*PLACE_KEYS, *(f"{name}_grades" for name in PLACED), "pin_circle_grades",
+                             "bolt_circle_grades") if key in tol]  # fmt: skip
     for key in ("bore_position_mm", "output_pin_position_mm", "bolt_circle_fit"):
         if key in tol and drive.output is None:
             raise reader.fail(f"tolerances.{key}", "needs the output mechanism in [drive] (output_pins, ...)")
@@ -432,6 +484,14 @@ def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object
     for key in ("pin_circle_fit", "bolt_circle_fit"):
         if key in tol:
             text = tol[key]
+            if isinstance(text, str) and text.strip().endswith("{grade}"):  # swept: <circle>_grades gives the grades
+                letter = text.strip()[: -len("{grade}")]
+                try:
+                    parse_class(letter + "7")
+                except ToleranceError as error:
+                    raise reader.fail(f"tolerances.{key}", str(error).replace(repr(letter + "7"), repr(text))) from None
+                places[key] = f"{letter}{{grade}}"
+                continue
             try:
                 tc = parse_class(text)
             except ToleranceError as error:

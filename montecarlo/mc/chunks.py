@@ -135,7 +135,7 @@ def run_chunk(
         if study.pins_toleranced:
             pins = draw_pins(
                 pin_generator(study.seed, chunk.profile_grade, chunk.bore_grade, block), BLOCK, drive.ring_pins,
-                bores, ring_range, output_range, study.pin_distribution,
+                bores, ring_range, output_range, study.distribution_of("ring_pin"), study.distribution_of("output_pin"),
             )  # fmt: skip
             rings.append(pins.ring)
             outputs.append(pins.output)

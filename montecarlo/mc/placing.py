@@ -39,6 +39,10 @@ GROUPS = {"pin_circle_error_mm": "ring-pin places", "pin_radial_mm": "ring-pin p
           "eccentricity_error_mm": "eccentric", "bore_radial_mm": "bore places",
           "output_pin_radial_mm": "output-pin places", "bolt_circle_error_mm": "output-pin places"}  # fmt: skip
 """The feature group of each sampled place, for the contributions (:mod:`montecarlo.analysis.contributions`)."""
+FEATURES = {"pin_circle_error_mm": "pin_circle", "pin_radial_mm": "pin_position",
+            "eccentricity_error_mm": "eccentricity", "bore_radial_mm": "bore_position",
+            "output_pin_radial_mm": "output_pin_position", "bolt_circle_error_mm": "bolt_circle"}  # fmt: skip
+"""The feature (:data:`montecarlo.mc.study.SWEPT`) of each sampled place: its distribution's."""
 
 
 def layout(study: Study) -> list[tuple[str, int]]:
@@ -79,13 +83,14 @@ def variates(study: Study) -> int:
 
 def places_from_uniform(study: Study, u: np.ndarray) -> dict[str, np.ndarray]:
     """Each sampled place of samples whose variates are ``u`` ``(S, variates)`` [mm]: circles
-    and the eccentricity ``(S,)``, parts' displacements ``(S, count)`` (:data:`PLACE_COLUMNS`)."""
-    dist = study.place_distribution
+    and the eccentricity ``(S,)``, parts' displacements ``(S, count)`` (:data:`PLACE_COLUMNS`),
+    each feature over its zone by its own distribution (:meth:`Study.distribution_of`)."""
     out: dict[str, np.ndarray] = {}
     first = 0
     for name, count in layout(study):
         part = u[:, first : first + count]
         first += count
+        dist = study.distribution_of(FEATURES[name])
         if name in CIRCLES:
             low, high = study.pin_circle_range if name == CIRCLES[0] else study.bolt_circle_range
             out[name] = low + (high - low) * dist.quantile(part[:, 0])

@@ -129,10 +129,12 @@ def draw_pins(
     ring_range: tuple[float, float] | None,
     output_range: tuple[float, float] | None,
     distribution: Distribution,
+    output_distribution: Distribution | None = None,
 ) -> Pins:
     """One block's pin diameters: every pin's radius shortfall drawn in its range
     ``(least, most)`` [mm] (None: not toleranced), as a fraction of the range from
-    ``distribution`` (upper end: the thinner pin, the cautious side)."""
+    ``distribution`` (upper end: the thinner pin, the cautious side); the output pins' from
+    ``output_distribution`` where given."""
     ring_count = ring_pins if ring_range is not None else 0
     out_count = output_pins if output_range is not None else 0
     u = generator.random((samples, ring_count + out_count))
@@ -142,7 +144,8 @@ def draw_pins(
         ring = low + (high - low) * distribution.quantile(u[:, :ring_count])
     if output_range is not None:
         low, high = output_range
-        output = low + (high - low) * distribution.quantile(u[:, ring_count:])
+        spread = distribution if output_distribution is None else output_distribution
+        output = low + (high - low) * spread.quantile(u[:, ring_count:])
     return Pins(ring, output)
 
 

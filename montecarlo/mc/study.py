@@ -39,9 +39,18 @@ SWEPT = {
     "pin_position": ("ring-pin position", "pp"),
     "eccentricity": ("eccentricity", "ec"),
     "bore_position": ("bore position", "bp"),
+    "pin_circle": ("pin-circle diameter", "pc"),
+    "output_pin_position": ("output-pin position", "opp"),
+    "bolt_circle": ("bolt-circle diameter", "bc"),
 }
 """Features a study may sweep beside the profile and the bores (``<feature>_grades``,
-docs/model.md §6.8): what each is called, and its tag in a run folder's name."""
+docs/model.md §6.8): what each is called, and its tag in a run folder's name. Each also
+takes a distribution of its own (``<feature>_distribution``, :meth:`Study.distribution_of`)."""
+FITTED = ("ring_pin", "output_pin", "pin_circle", "bolt_circle")
+"""Swept features whose grade is an ISO 286 class's (``<feature>_fit = "h{grade}"``)."""
+PLACED = {"pin_position": "pin_position", "eccentricity": "eccentricity_tolerance",
+          "bore_position": "bore_position", "output_pin_position": "output_pin_position"}  # fmt: skip
+"""Swept features whose grade sets a zone's size, and the Study field that holds it."""
 
 MINIMUM_LIMITS = frozenset({"torsional_stiffness_nm_per_arcmin"})
 """Figures whose limit is a least value (a drive passes at or above it); every other limit is
@@ -117,6 +126,8 @@ class Study:
     output_pin_position: float = 0.0  # diameter of each output pin's position zone on the flange [mm]
     bolt_circle_fit: str | None = None  # ISO 286 class of the output pins' bolt-circle diameter (one per flange)
     place_distribution: Distribution = UNIFORM  # of the places over their zones
+    # A feature's own distribution (SWEPT's names), over pin_distribution or place_distribution.
+    distributions: dict[str, Distribution] = field(default_factory=dict)
     # Features swept beside the profile and the bores (docs/model.md §6.8): (feature, grades)
     # in SWEPT's order, and each one's cost per grade; a swept pin's fit holds "{grade}".
     sweep: tuple[tuple[str, tuple[int, ...]], ...] = ()
@@ -253,15 +264,15 @@ class Study:
         drive = self.drive
         changes: dict = {}
         for name, grade in grades.items():
-            if name in ("ring_pin", "output_pin"):
+            if name in FITTED:
                 fit = getattr(self, f"{name}_fit")
                 changes[f"{name}_fit"] = fit.replace("{grade}", str(grade))
             elif name == "pin_position":
                 changes["pin_position"] = standard_tolerance(grade, 2 * drive.pin_circle_radius)
             elif name == "eccentricity":
                 changes["eccentricity_tolerance"] = standard_tolerance(grade, drive.eccentricity) / 2
-            else:
-                changes["bore_position"] = standard_tolerance(grade, drive.output.bolt_circle_diameter)
+            else:  # a bore's or an output pin's position, on the bolt circle
+                changes[PLACED[name]] = standard_tolerance(grade, drive.output.bolt_circle_diameter)
         label = ", ".join(f"{SWEPT[name][0]} IT{grade}" for name, grade in grades.items())
         return self.replace(
             name=self.name + "".join(f"-{SWEPT[name][1]}{grade}" for name, grade in grades.items()),
@@ -270,6 +281,28 @@ class Study:
             sweep=(),
             **changes,
         )
+
+    @property
+    def features(self) -> tuple[str, ...]:
+        """The :data:`SWEPT` features this study tolerances or sweeps, in that order."""
+        swept = {name for name, _ in self.sweep}
+        output = self.drive.output is not None
+        given = {
+            "ring_pin": self.ring_pin_fit is not None, "output_pin": output and self.output_pin_fit is not None,
+            "pin_position": self.pin_position > 0, "pin_circle": self.pin_circle_fit is not None,
+            "eccentricity": self.eccentricity_tolerance > 0, "bore_position": output and self.bore_position > 0,
+            "output_pin_position": output and self.output_pin_position > 0,
+            "bolt_circle": output and self.bolt_circle_fit is not None,
+        }  # fmt: skip
+        return tuple(name for name in SWEPT if given[name] or name in swept)
+
+    def distribution_of(self, feature: str) -> Distribution:
+        """How ``feature``'s errors spread over its zone (a :data:`SWEPT` name): its own
+        distribution, or the pins' (ring and output pins) or the places' (the rest)."""
+        if feature not in SWEPT:
+            raise KeyError(feature)
+        default = self.pin_distribution if feature in ("ring_pin", "output_pin") else self.place_distribution
+        return self.distributions.get(feature, default)
 
     def sweep_cost_of(self, grades: dict[str, int]) -> float:
         """The relative cost of the swept features at ``grades``."""

@@ -56,6 +56,11 @@ def _settings(summary: dict) -> dict[str, object]:
                 "output_pin_position_mm", "bolt_circle_fit"):  # fmt: skip
         flat[f"tolerances.{key}"] = places.get(key)
     flat["tolerances.place_distribution"] = places.get("distribution", {}).get("kind")
+    for name, spread in tolerances.get("distributions", {}).items():  # each toleranced feature's own
+        flat[f"tolerances.{name}_distribution"] = " ".join(
+            f"{key} {value:g}" if isinstance(value, float) else str(value)
+            for key, value in spread.items() if value is not None
+        )  # fmt: skip
     if "cost" in tolerances:
         flat["cost"] = tolerances["cost"]
     flat.update({f"drive.{k}": v for k, v in summary.get("drive", {}).items()})

@@ -169,6 +169,7 @@ def context(folder: Path) -> dict:
         "pin_distribution": _describe(tolerances.get("fits", {}).get("pin_distribution", {"kind": "uniform"})),
         "places": tolerances.get("places", {}),
         "place_distribution": _describe(tolerances.get("places", {}).get("distribution", {"kind": "uniform"})),
+        "feature_distributions": {name: _describe(d) for name, d in tolerances.get("distributions", {}).items()},
         "figures": {
             "heatmap": heatmap(summary),
             "cost_yield": cost_yield(summary),

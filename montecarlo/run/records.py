@@ -140,6 +140,8 @@ def tolerances_record(study: Study) -> dict:
         "profile_zone": "centred" if study.profile_centred else "removed",
         "fits": fits_record(study),
         **({"places": places_record(study)} if study.places_toleranced else {}),
+        # How each toleranced pin and place spreads over its zone (its own, or the pins' or the places').
+        "distributions": {name: distribution(study.distribution_of(name)) for name in study.features},
         "sampling": study.sampling,
         "cost": {
             "profile": {str(g): c for g, c in study.profile_cost.items()},
