@@ -729,8 +729,9 @@ def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zo
     assert not np.allclose(after["lost_motion_arcmin"], before["lost_motion_arcmin"], rtol=1e-3)
     # Each place is a feature of the contributions.
     sobol = sobol_contributions(placed, 6, 7, fast_solver(placed), base=32)
-    assert {"ring-pin places", "eccentric", "bore places", "output-pin places"} <= set(sobol["groups"])
-    assert sobol["metrics"]["lost_motion_arcmin"]["output-pin places"]["total"] > 0
+    assert set(sobol["groups"]) >= {"ring-pin positions", "pin circle", "eccentric", "bore positions",
+                                    "output-pin positions", "bolt circle"}  # fmt: skip
+    assert sobol["metrics"]["lost_motion_arcmin"]["output-pin positions"]["total"] > 0
 
 
 def test_each_feature_takes_a_distribution_of_its_own(tmp_path):

@@ -61,7 +61,9 @@ OK, OVERLOAD, NO_CONVERGENCE, NO_CONTACT, CROWDED = 0, 1, 2, 3, 4
 STATUS = {OVERLOAD: "contact past the line-contact formula", NO_CONVERGENCE: "balance did not converge",
           NO_CONTACT: "no ring pin can carry",
           CROWDED: "parts off their places that may not fit, or a pin on a lobe the tables do not have"}  # fmt: skip
-_PLACE_MARGIN = 1.5  # widens the single-contact bound of the tables' pruning for pins off their places
+# Widens the single-contact turn of the tables' pruning where pins may be off their places: such
+# a pin's own arm and curvature change that turn by parts in 10⁴ (w against e·z1), far inside 1.5.
+_PLACE_MARGIN = 1.5
 _COLUMNS = 8  # kernel output: LM, stiffness, TE max, TE min, F max, pins min, pins max, status
 
 
@@ -78,8 +80,8 @@ class LoadedSolver:
         Input angles per ring-pin pitch over one turn: the reference's grid.
     place_limit : float
         Largest distance a ring pin will sit off its place relative to the disc's centre (its
-        own displacement and the eccentricity's error) [mm]: the tables then run from
-        ``−place_limit`` to ``profile_limit + place_limit``, which bound such a pin's contact.
+        own displacement and the eccentricity's error) [mm]: the tables then reach
+        ``profile_limit + place_limit``, which bounds such a pin's contact from above.
     """
 
     def __init__(

@@ -35,10 +35,11 @@ PLACE_COLUMNS = ("pin_circle_error_mm", "pin_radial_mm", "pin_tangential_mm", "e
                  "bolt_circle_error_mm")  # fmt: skip
 """Every sampled place a sample's row can hold (a circle's or the eccentricity's error one
 number, a part's displacement one per part) [mm]."""
-GROUPS = {"pin_circle_error_mm": "ring-pin places", "pin_radial_mm": "ring-pin places",
-          "eccentricity_error_mm": "eccentric", "bore_radial_mm": "bore places",
-          "output_pin_radial_mm": "output-pin places", "bolt_circle_error_mm": "output-pin places"}  # fmt: skip
-"""The feature group of each sampled place, for the contributions (:mod:`montecarlo.analysis.contributions`)."""
+GROUPS = {"pin_circle_error_mm": "pin circle", "pin_radial_mm": "ring-pin positions",
+          "eccentricity_error_mm": "eccentric", "bore_radial_mm": "bore positions",
+          "output_pin_radial_mm": "output-pin positions", "bolt_circle_error_mm": "bolt circle"}  # fmt: skip
+"""The feature group of each sampled place, for the contributions (:mod:`montecarlo.analysis.contributions`):
+each toleranced feature one, as a planner buys them."""
 FEATURES = {"pin_circle_error_mm": "pin_circle", "pin_radial_mm": "pin_position",
             "eccentricity_error_mm": "eccentricity", "bore_radial_mm": "bore_position",
             "output_pin_radial_mm": "output_pin_position", "bolt_circle_error_mm": "bolt_circle"}  # fmt: skip
