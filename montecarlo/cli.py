@@ -111,9 +111,13 @@ study file keys (TOML; units in the names; README "Studies" for the whole list):
                 (§6.7): pin_position_mm (ISO 1101 zone's diameter), pin_circle_fit
                 ("js6"), eccentricity_tolerance_mm (e ± t), bore_position_mm,
                 output_pin_position_mm, bolt_circle_fit, place_distribution (uniform
-                or normal); each feature's own <feature>_distribution ("normal" or
-                { kind = "normal", cp = 1.33 }); swept beside the profile and the
-                bores (§6.8): ring_pin_grades (ring_pin_fit "h{grade}"),
+                or normal); each feature's own distribution ("normal" or { kind =
+                "normal", cp = 1.33 }): ring_pin_distribution,
+                output_pin_distribution, pin_position_distribution,
+                pin_circle_distribution, eccentricity_distribution,
+                bore_position_distribution, output_pin_position_distribution,
+                bolt_circle_distribution; swept beside the profile and the bores
+                (§6.8): ring_pin_grades (ring_pin_fit "h{grade}"),
                 output_pin_grades, pin_position_grades, bore_position_grades,
                 eccentricity_grades, pin_circle_grades (pin_circle_fit "js{grade}"),
                 output_pin_position_grades, bolt_circle_grades
