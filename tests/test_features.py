@@ -674,10 +674,10 @@ bolt_circle_fit = "js5"
 """
 
 
-def _placed_study(tmp_path, changes=(), name="placed.toml"):
+def _placed_study(tmp_path, changes=(), name="placed.toml", overrides=()):
     """The small test drive with every part's place toleranced (room made for them: a
     profile modification, and bores 20 µm wider than pin and eccentric need); ``changes``:
-    ``(old, new)`` replacements in its text."""
+    ``(old, new)`` replacements in its text, ``overrides`` what ``--set`` gives."""
     from montecarlo.io.study import load_study
     from studies import SMALL, write_study
 
@@ -687,7 +687,7 @@ def _placed_study(tmp_path, changes=(), name="placed.toml"):
     for old, new in changes:
         assert old in text
         text = text.replace(old, new)
-    return load_study(write_study(tmp_path, text, name))
+    return load_study(write_study(tmp_path, text, name), overrides)
 
 
 def test_a_study_with_places_draws_them_on_a_stream_of_their_own_inside_their_zones(tmp_path):
@@ -773,16 +773,45 @@ def test_each_feature_takes_a_distribution_of_its_own(tmp_path):
         ('ring_pin_distribution = "normal"', "tolerances.ring_pin_distribution: spreads a feature the study does "
                                              "not tolerance"),
         ('ring_pin_distribution = { kind = "normal", cp = 1.0, cpk = 2.0 }',
-         "tolerances.ring_pin_distribution: cpk must be positive and at most cp"),
+         "tolerances.ring_pin_distribution.cpk: must be positive and at most cp"),
+        # A helper's probe: a cp of 1e308 divided by zero (exit 3); cp or cpk on a kind without them went unread.
+        ('ring_pin_distribution = { kind = "normal", cp = 1e308 }',
+         "tolerances.ring_pin_distribution.cp: must lie between 0.1 and 10, got 1e+308"),
+        ('ring_pin_distribution = { kind = "uniform", cpk = 1.0 }',
+         """tolerances.ring_pin_distribution.cpk: is for kind = "normal" only, not 'uniform'"""),
+        ('pin_position_distribution = { kind = "uniform", cp = 3 }',
+         """tolerances.pin_position_distribution.cp: is for kind = "normal" only"""),
+        ("pin_position_distribution = { cp = 3 }", "tolerances.pin_position_distribution.kind: is missing"),
     ],
 )  # fmt: skip
 def test_a_bad_feature_distribution_is_one_line_naming_the_key(tmp_path, line, message):
     from montecarlo.errors import StudyError
 
-    extra = 'bolt_circle_fit = "js5"\n' + line + ('\nring_pin_fit = "h6"' if "cpk = 2.0" in line else "")
+    pins = '\nring_pin_fit = "h6"' if "ring_pin_distribution = {" in line else ""
+    extra = 'bolt_circle_fit = "js5"\n' + line + pins
     with pytest.raises(StudyError) as caught:
         _placed_study(tmp_path, [('bolt_circle_fit = "js5"', extra)], "x.toml")
     assert message in str(caught.value) and len(str(caught.value).splitlines()) == 1
+
+
+def test_a_field_of_a_table_given_on_the_command_line_names_the_option(tmp_path):
+    # A helper's probe: a --set table's field was blamed on the file, which has no such value.
+    from montecarlo.errors import StudyError
+
+    given = 'tolerances.pin_position_distribution={ kind = "normal", cp = -2 }'
+    with pytest.raises(StudyError) as caught:
+        _placed_study(tmp_path, overrides=[given])
+    assert str(caught.value).startswith(f"--set {given}: tolerances.pin_position_distribution.cp: must be positive")
+
+
+def test_a_pin_that_wants_a_hair_more_room_is_told_the_digits_that_make_it():
+    # A helper's probe: 10.0001 µm against 10 µm printed as "10 µm ... more than 10 µm", and the
+    # modification that makes room as the one the study has.
+    from montecarlo.io.study import _at_least, _distinct
+
+    assert _distinct(10.0001, 10.0) == ("10.0001", "10")
+    assert _at_least(0.0100000500001, 0.01) == "0.0100000501"
+    assert _at_least(0.0135, 0.01) == "0.0135"
 
 
 def test_a_loaded_study_with_places_has_the_references_loaded_figures(tmp_path):
@@ -820,7 +849,7 @@ def test_a_loaded_study_with_places_has_the_references_loaded_figures(tmp_path):
          "tolerances.eccentricity_tolerance_mm: a ring pin can come 10.25 µm nearer"),
         ("pin_position_mm = 0.006", "pin_position_mm = 0.9", "tolerances.pin_position_mm: with the profile zone"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "normal"\ncp = 1e300',
-         "tolerances.cp: must lie between 0.1 and 10 for normal places"),
+         "tolerances.cp: must lie between 0.1 and 10, got 1e+300"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "worst"',
          "tolerances.place_distribution: must be uniform or normal"),
         ("pin_position_mm = 0.006", "pin_position_mm = -0.001", "tolerances.pin_position_mm: must not be negative"),

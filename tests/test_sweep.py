@@ -147,3 +147,8 @@ def test_a_sweep_runs_each_combination_on_the_same_random_numbers_and_chooses_th
     for name in ("profile_error_mm", "bore_error_mm"):
         np.testing.assert_array_equal(np.stack(a[name]), np.stack(b[name]))
     assert np.stack(b["ring_pin_error_mm"]).max() > np.stack(a["ring_pin_error_mm"]).max()
+    # compare names a combination's grades as swept, not as a --set the command line refuses.
+    from montecarlo.report.compare import compare
+
+    lines, _ = compare(out / "small-rp5", out / "small-rp8")
+    assert "A swept grades: ring_pin IT5" in lines and not any("--set sweep." in line for line in lines)

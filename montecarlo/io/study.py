@@ -85,8 +85,12 @@ class _Reader:
         self.overridden = overridden or {}
 
     def fail(self, key: str, message: str) -> StudyError:
-        if key in self.overridden:  # a value from the command line: name the option that gave it
-            return StudyError(f"{self.overridden[key]}: {message} ({self.path})")
+        parts = key.split(".")
+        given = next((".".join(parts[:n]) for n in range(len(parts), 1, -1) if ".".join(parts[:n]) in self.overridden),
+                     None)  # fmt: skip
+        if given is not None:  # a value from the command line (or a field of it): name the option that gave it
+            return StudyError(f"{self.overridden[given]}: {key}: {message} ({self.path})" if given != key
+                              else f"{self.overridden[key]}: {message} ({self.path})")  # fmt: skip
         return StudyError(f"{self.path}: {key}: {message}")
 
     def number(self, table: dict, section: str, key: str, *, positive: bool = True, default=None) -> float | None:
@@ -431,17 +435,22 @@ def _feature_distributions(reader: _Reader, tol: dict) -> dict[str, Distribution
             raise reader.fail(f"{key}.{unknown[0]}", f"is not a key here; use {', '.join(sorted(allowed))}")
         kinds = ("uniform", "normal", "worst") if pin else ("uniform", "normal")
         kind = value.get("kind")
+        if kind is None:
+            raise reader.fail(f"{key}.kind", f"is missing: {', '.join(kinds)}")
         if kind not in kinds:
             raise reader.fail(f"{key}.kind" if table else key, f"must be {', '.join(kinds)}, got {kind!r}")
+        for name in ("cp", "cpk"):
+            if name in value and kind != "normal":
+                raise reader.fail(f"{key}.{name}", f'is for kind = "normal" only, not {kind!r}')
+        # A pin's "normal" takes the study's cp and cpk, as pin_distribution does; a place's is centred.
         cp = reader.number(value, key, "cp") if "cp" in value else reader.number(tol, "tolerances", "cp", default=1.0)
         cpk = reader.number(value, key, "cpk") if "cpk" in value else None
-        if not pin and kind == "normal" and not 0.1 <= cp <= 10.0:
-            raise reader.fail(f"{key}.cp" if "cp" in value else "tolerances.cp",
-                              f"must lie between 0.1 and 10 for normal places, got {cp:g}")  # fmt: skip
+        if pin and not table:
+            cpk = reader.number(tol, "tolerances", "cpk")
         try:
             out[feature] = Distribution(kind, cp, cpk)
         except ValueError as error:
-            raise reader.fail(key, str(error)) from None
+            raise _spread_error(reader, error, key, value) from None
     return out
 
 
@@ -452,6 +461,26 @@ def _check_distributions(reader: _Reader, study: Study) -> None:
             raise reader.fail(f"tolerances.{feature}_distribution",
                               f"spreads a feature the study does not tolerance: give the {SWEPT[feature][0]}'s "
                               f"zone or fit, or tolerances.{feature}_grades")  # fmt: skip
+
+
+def _distinct(larger: float, smaller: float) -> tuple[str, str]:
+    """Two numbers printed with as few significant digits as tell them apart (6 at least, as ``:g``)."""
+    for digits in range(6, 16):
+        a, b = f"{larger:.{digits}g}", f"{smaller:.{digits}g}"
+        if a != b:
+            return a, b
+    return f"{larger:g}", f"{smaller:g}"
+
+
+def _at_least(value: float, than: float) -> str:
+    """``value`` (above ``than``) rounded up with as few decimals as keep it within a part of
+    its excess over ``than`` (a hundredth): the least that makes room, in digits a planner can read."""
+    for decimals in range(3, 13):
+        scale = 10.0**decimals
+        up = math.ceil(value * scale - 1e-6) / scale
+        if up - value <= 0.01 * (value - than):
+            return f"{up:.{decimals}f}".rstrip("0").rstrip(".")
+    return f"{value:.12g}"
 
 
 def _extremes(study: Study) -> list[dict[str, int]]:
@@ -509,8 +538,6 @@ def _places(reader: _Reader, tol: dict, drive: Drive, path: Path, common: object
             )
         # Centred: a place has no cautious side for cpk to lean to.
         spread = _distribution(reader, {**tol, "place_distribution": kind}, "place_distribution", "", path)
-        if spread.kind == "normal" and not 0.1 <= spread.cp <= 10.0:
-            raise reader.fail("tolerances.cp", f"must lie between 0.1 and 10 for normal places, got {spread.cp:g}")
         places["place_distribution"] = Distribution(spread.kind, spread.cp)
     return places
 
@@ -546,11 +573,12 @@ def _check_places(reader: _Reader, study: Study) -> None:
     room = min(study.profile_floor(g) for g in study.profile_grades) + study.ring_pin_range[0]
     if sum(inward.values()) > room + 1e-12:
         need = study.profile_modification + sum(inward.values()) - room
+        come, offset = _distinct(sum(inward.values()) * 1000, room * 1000)
         raise reader.fail(
             f"tolerances.{max(inward, key=inward.get)}",
-            f"a ring pin can come {sum(inward.values()) * 1000:g} µm nearer the disc's centre (its position, the pin "
-            f"circle and the eccentric together), more than the least profile offset, {room * 1000:g} µm: it would "
-            f"stand into the disc; a designed profile_modification_mm of at least {need:.6g} makes room",
+            f"a ring pin can come {come} µm nearer the disc's centre (its position, the pin circle and the eccentric "
+            f"together), more than the least profile offset, {offset} µm: it would stand into the disc; a designed "
+            f"profile_modification_mm of at least {_at_least(need, study.profile_modification)} makes room",
         )
     if drive.output is None or (not study.bore_places and not study.eccentricity_tolerance):
         return
@@ -561,11 +589,12 @@ def _check_places(reader: _Reader, study: Study) -> None:
                  "bolt_circle_fit": max(map(abs, study.bolt_circle_range)),
                  "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
         wider = drive.output.bore_diameter + 2 * (study.bore_place_limit - least)
+        off, clearance = _distinct(study.bore_place_limit * 1000, least * 1000)
         raise reader.fail(
             f"tolerances.{max(bores, key=bores.get)}",
-            f"bores, output pins and the eccentric can sit {study.bore_place_limit * 1000:g} µm off their places in "
-            f"all, more than the bores' least radial clearance, {least * 1000:g} µm: a pin could jam in its bore; "
-            f"a bore_diameter_mm of at least {wider:.6g} (or a looser fit, or tighter places) makes room",
+            f"bores, output pins and the eccentric can sit {off} µm off their places in all, more than the bores' "
+            f"least radial clearance, {clearance} µm: a pin could jam in its bore; a bore_diameter_mm of at least "
+            f"{_at_least(wider, drive.output.bore_diameter)} (or a looser fit, or tighter places) makes room",
         )
 
 
@@ -642,7 +671,8 @@ def _check_fits(reader: _Reader, study: Study) -> None:
         raise reader.fail(
             "tolerances.ring_pin_fit",
             f"{study.ring_pin_fit} lets a ring pin be {-ring_low * 2000:g} µm over its diameter: it would stand into a "
-            f"disc cut to size; a designed profile_modification_mm of at least {need:.6g} makes room",
+            f"disc cut to size; a designed profile_modification_mm of at least "
+            f"{_at_least(need, study.profile_modification)} makes room",
         )
     if study.profile_limit >= max_profile_error(drive):
         raise reader.fail(
@@ -730,7 +760,18 @@ def _distribution(
     try:
         return Distribution(kind, cp, cpk, fractions)
     except ValueError as error:
-        raise reader.fail(f"tolerances.{key}", str(error)) from None
+        raise _spread_error(reader, error, f"tolerances.{key}", {}) from None
+
+
+def _spread_error(reader: _Reader, error: ValueError, key: str, table: dict) -> StudyError:
+    """A distribution's refusal, naming the number it is about: ``cp`` or ``cpk`` of the
+    feature's own table, or the study's ``tolerances.cp``/``cpk`` (else the distribution's key)."""
+    text = str(error)
+    field = next((name for name in ("cpk", "cp") if text.startswith(f"{name} ")), None)
+    if field is None:
+        return reader.fail(key, text)
+    message = text[len(field) + 1 :]
+    return reader.fail(f"{key}.{field}" if field in table else f"tolerances.{field}", message)
 
 
 def _costs(reader: _Reader, table: dict, key: str, grades: tuple[int, ...]) -> dict[int, float]:

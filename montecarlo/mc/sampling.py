@@ -32,6 +32,11 @@ KINDS = ("uniform", "normal", "worst", "empirical")
 SAMPLING_METHODS = ("random", "sobol")
 
 
+CP_RANGE = (0.1, 10.0)
+"""The process capabilities a normal distribution takes: σ between a sixtieth of the zone and
+1.7 times it (beyond, a normal is a point or a uniform in all but name)."""
+
+
 @dataclass(frozen=True)
 class Distribution:
     """How a feature's error is spread over its zone, as a fraction ``f`` in ``[0, 1]``.
@@ -61,6 +66,8 @@ class Distribution:
         if self.kind == "normal":
             if not (math.isfinite(self.cp) and self.cp > 0):
                 raise ValueError(f"cp must be a positive number, got {self.cp!r}")
+            if not CP_RANGE[0] <= self.cp <= CP_RANGE[1]:  # beyond: σ of the zone's width in 60 or 1/60
+                raise ValueError(f"cp must lie between {CP_RANGE[0]:g} and {CP_RANGE[1]:g}, got {self.cp:g}")
             if self.cpk is not None and not (math.isfinite(self.cpk) and 0 < self.cpk <= self.cp):
                 raise ValueError(f"cpk must be positive and at most cp = {self.cp:g}, got {self.cpk!r}")
         if self.kind == "empirical":
