@@ -152,3 +152,16 @@ def test_a_sweep_runs_each_combination_on_the_same_random_numbers_and_chooses_th
 
     lines, _ = compare(out / "small-rp5", out / "small-rp8")
     assert "A swept grades: ring_pin IT5" in lines and not any("--set sweep." in line for line in lines)
+
+
+def test_a_swept_grade_given_on_the_command_line_that_leaves_no_room_names_the_option(tmp_path):
+    # A helper's probe: the refusal named the file's pin_circle_grades, which are [5, 6].
+    swept = 'bore_grades = [7]\npin_circle_fit = "js{grade}"\npin_circle_grades = [5, 6]'
+    text = SMALL.replace("bore_grades = [7]", swept)
+    text = text.replace("bore_diameter_mm = 9.4", "bore_diameter_mm = 9.44\nprofile_modification_mm = 0.01")
+    path = write_study(tmp_path, text, "c.toml")
+    load_study(path)  # the file's grades fit
+    with pytest.raises(StudyError) as caught:
+        load_study(path, ["tolerances.pin_circle_grades=[5, 12]"])
+    assert str(caught.value).startswith("--set tolerances.pin_circle_grades=[5, 12]: a ring pin can come")
+    assert "(with the swept pin_circle_grades IT12)" in str(caught.value)

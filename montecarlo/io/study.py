@@ -89,9 +89,12 @@ class _Reader:
         given = next((".".join(parts[:n]) for n in range(len(parts), 1, -1) if ".".join(parts[:n]) in self.overridden),
                      None)  # fmt: skip
         if given is not None:  # a value from the command line (or a field of it): name the option that gave it
-            return StudyError(f"{self.overridden[given]}: {key}: {message} ({self.path})" if given != key
-                              else f"{self.overridden[key]}: {message} ({self.path})")  # fmt: skip
-        return StudyError(f"{self.path}: {key}: {message}")
+            error = StudyError(f"{self.overridden[given]}: {key}: {message} ({self.path})" if given != key
+                               else f"{self.overridden[key]}: {message} ({self.path})")  # fmt: skip
+        else:
+            error = StudyError(f"{self.path}: {key}: {message}")
+        error.key, error.message = key, message  # for a caller that names another key (a swept grade's)
+        return error
 
     def number(self, table: dict, section: str, key: str, *, positive: bool = True, default=None) -> float | None:
         if key not in table:
@@ -370,18 +373,20 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
             if not grades:
                 raise
             where = ", ".join(f"{name}_grades IT{grade}" for name, grade in grades.items())
-            text = str(error)
-            for name, key in (
+            key = getattr(error, "key", None)
+            if key is None:
+                raise StudyError(f"{error} (with the swept {where})") from None
+            for name, zone in (
                 ("pin_position", "pin_position_mm"),
                 ("eccentricity", "eccentricity_tolerance_mm"),
                 ("bore_position", "bore_position_mm"),
                 ("output_pin_position", "output_pin_position_mm"),
                 ("pin_circle", "pin_circle_fit"),
                 ("bolt_circle", "bolt_circle_fit"),
-            ):  # a swept zone: name the key the file gives
-                if name in grades:
-                    text = text.replace(f"tolerances.{key}:", f"tolerances.{name}_grades:")
-            raise StudyError(f"{text} (with the swept {where})") from None
+            ):  # a swept zone: name the key the file (or --set) gives
+                if name in grades and key == f"tolerances.{zone}":
+                    key = f"tolerances.{name}_grades"
+            raise reader.fail(key, f"{error.message} (with the swept {where})") from None
     return study
 
 
