@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from montecarlo.cli import main
 from montecarlo.io.study import load_study
 from montecarlo.mc.study import default_cost
 from studies import SMALL, write_study
@@ -76,16 +77,21 @@ BAD = [
 
 
 @pytest.mark.parametrize(("old", "new", "words"), BAD)
-def test_bad_study_is_refused_with_one_line(tmp_path, old, new, words):
+def test_bad_study_is_refused_with_one_line(tmp_path, capsys, old, new, words):
+    # In this process (each case's own process cost 4 s of imports in CI); the first case
+    # also as the command a user types, its exit code and standard error from the process.
     assert old in SMALL
     path = write_study(tmp_path, SMALL.replace(old, new))
     out = tmp_path / "reports"
-    result = subprocess.run(
-        [sys.executable, "-m", "montecarlo", "run", str(path), "--out", str(out)], capture_output=True, text=True
-    )
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in result.stderr
+    command = ["run", str(path), "--out", str(out)]
+    if (old, new, words) == BAD[0]:
+        result = subprocess.run([sys.executable, "-m", "montecarlo", *command], capture_output=True, text=True)
+        code, stderr = result.returncode, result.stderr
+    else:
+        code, stderr = main(command), capsys.readouterr().err
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr
     assert str(path) in lines[0] and words in lines[0]
     assert not out.exists()
 
