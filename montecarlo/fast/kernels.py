@@ -1378,7 +1378,7 @@ def _backlash(tables, delta, clearance, slot, hidden, value):
 def _sample(tables, delta, ring, places, s, work):
     """Sample ``s`` into ``work`` (the layout of :data:`PIN_X` ..): the offset each pin
     meets on each lobe, their sum ``(N, z1)`` (:func:`montecarlo.model.envelope.pair_errors`),
-    then the parts' places (``places`` row ``s``, :data:`PLACE_COLUMNS`, or none) and the
+    then the parts' places (``places`` row ``s``, :func:`montecarlo.fast.solver.place_array`'s layout, or none) and the
     bounds on how far each pin and each bore moved relative to the disc's centre. Returns
     whether any part is off its place."""
     g = tables.geometry

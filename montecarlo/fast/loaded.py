@@ -555,8 +555,8 @@ def _pin_placed(parameters, d, phi, k, offsets, pin_x, pin_y, centre, turn, last
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound, bores, bore_bound):
-    """Sample ``s``'s parts off their places (``places`` row ``s``, the fast path's
-    :data:`montecarlo.fast.kernels.PLACE_COLUMNS` layout, or none): each ring pin's centre
+    """Sample ``s``'s parts off their places (``places`` row ``s`` in the layout of
+    :func:`montecarlo.fast.solver.place_array`, or none): each ring pin's centre
     and how far it moved relative to the disc's centre (``bound``, 0 in place), each bore's
     centre on the disc, its pin's on the flange and how far the three moved in all. Returns
     whether any part moved, the disc centre's distance from the input axis, the ring's turn
@@ -666,7 +666,8 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, bore_an
                     if moved and bound[p // z] > 0.0:
                         k = p // z
                         lv = min(int((offsets[k, p % z] - bound[k]) / step), levels)
-                        if records[ids[d, row, i], lv, 0] > threshold + 1e-12:
+                        low = records[ids[d, row, i], lv, 0]  # ∞: no designed contact there, no bound
+                        if math.isfinite(low) and low > threshold + 1e-12:
                             below[i] = np.inf
                             continue
                         mu, a, c, met, exists = _pin_placed(parameters, d, phi, k, offsets, pin_x, pin_y, centre,
@@ -742,11 +743,11 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, bore_an
                     elif with_bores:
                         value, st = _output(phases, row, lam, reach, radius, sign, bore_coefficient, b_law, torque,
                                             n_bores, bore_gap, bore_arm, bore_law, bore_force, bore_logs)  # fmt: skip
-                        if st != OK:
-                            status = st
-                            break
                     else:
                         value = lam
+                    if st != OK:  # either bores' balance: the reference's to judge
+                        status = st
+                        break
                     angle[0 if q == 0 and d == 0 else (1 if q == 0 else q + 1)] = value
                     if q == 2:  # pins carrying: above round-off of the largest force
                         heaviest = 0.0
