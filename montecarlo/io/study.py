@@ -41,7 +41,7 @@ from pathlib import Path
 
 from ..errors import StudyError
 from ..mc.sampling import BLOCK, SAMPLING_METHODS, Distribution
-from ..mc.study import FITTED, MAX_COST, MAX_SAMPLES, PLACED, SWEPT, Limits, Study, default_cost, samples_problem
+from ..mc.study import FITTED, MAX_COST, MAX_SAMPLES, PINS, PLACED, SWEPT, Limits, Study, default_cost, samples_problem
 from ..model.fits import limit_deviations, parse_class
 from ..model.geometry import Drive
 from ..model.kinematics import max_profile_error
@@ -428,7 +428,7 @@ def _feature_distributions(reader: _Reader, tol: dict) -> dict[str, Distribution
         if f"{feature}_distribution" not in tol:
             continue
         value = tol[f"{feature}_distribution"]
-        pin = feature in ("ring_pin", "output_pin")
+        pin = feature in PINS
         allowed = {"kind", "cp", "cpk"} if pin else {"kind", "cp"}
         table = isinstance(value, dict)
         if isinstance(value, str):

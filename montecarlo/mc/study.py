@@ -5,6 +5,7 @@ costs (read from a file by :mod:`montecarlo.io.study`).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,11 +47,25 @@ SWEPT = {
 """Features a study may sweep beside the profile and the bores (``<feature>_grades``,
 docs/model.md §6.8): what each is called, and its tag in a run folder's name. Each also
 takes a distribution of its own (``<feature>_distribution``, :meth:`Study.distribution_of`)."""
-FITTED = ("ring_pin", "output_pin", "pin_circle", "bolt_circle")
+PINS = ("ring_pin", "output_pin")
+"""Swept features that are pins' diameters (their distribution's default is ``pin_distribution``)."""
+FITTED = (*PINS, "pin_circle", "bolt_circle")
 """Swept features whose grade is an ISO 286 class's (``<feature>_fit = "h{grade}"``)."""
 PLACED = {"pin_position": "pin_position", "eccentricity": "eccentricity_tolerance",
           "bore_position": "bore_position", "output_pin_position": "output_pin_position"}  # fmt: skip
 """Swept features whose grade sets a zone's size, and the Study field that holds it."""
+
+SWEEP_PREFIX = "sweep."
+"""How a sweep's combination records its grades among a study's overrides (:meth:`Study.at`)."""
+
+
+def split_overrides(overrides: Sequence[str]) -> tuple[list[str], list[str]]:
+    """A study's overrides as the what-if values given with ``--set`` and the grades of a
+    sweep's combination (``<feature>_grade=G``)."""
+    given = [o for o in overrides if not o.startswith(SWEEP_PREFIX)]
+    swept = [o.removeprefix(SWEEP_PREFIX) for o in overrides if o.startswith(SWEEP_PREFIX)]
+    return given, swept
+
 
 MINIMUM_LIMITS = frozenset({"torsional_stiffness_nm_per_arcmin"})
 """Figures whose limit is a least value (a drive passes at or above it); every other limit is
@@ -277,7 +292,7 @@ class Study:
         return self.replace(
             name=self.name + "".join(f"-{SWEPT[name][1]}{grade}" for name, grade in grades.items()),
             title=f"{self.title} ({label})",
-            overrides=(*self.overrides, *(f"sweep.{name}_grade={grade}" for name, grade in grades.items())),
+            overrides=(*self.overrides, *(f"{SWEEP_PREFIX}{name}_grade={grade}" for name, grade in grades.items())),
             sweep=(),
             **changes,
         )
@@ -301,7 +316,7 @@ class Study:
         distribution, or the pins' (ring and output pins) or the places' (the rest)."""
         if feature not in SWEPT:
             raise KeyError(feature)
-        default = self.pin_distribution if feature in ("ring_pin", "output_pin") else self.place_distribution
+        default = self.pin_distribution if feature in PINS else self.place_distribution
         return self.distributions.get(feature, default)
 
     def sweep_cost_of(self, grades: dict[str, int]) -> float:

@@ -11,6 +11,7 @@ import csv
 from pathlib import Path
 
 from ..io.files import atomic_write
+from ..mc.study import split_overrides
 from .html import ReportError, read_run_json
 
 COLUMNS = (
@@ -78,13 +79,11 @@ def compare(run_a: Path, run_b: Path) -> tuple[list[str], list[dict]]:
     a, b = _summary(run_a), _summary(run_b)
     lines = [f"A: {run_a} ({a.get('study')}): {_verdict(a)}", f"B: {run_b} ({b.get('study')}): {_verdict(b)}"]
     for name, summary in (("A", a), ("B", b)):
-        given = [o for o in summary.get("overrides", ()) if not o.startswith("sweep.")]
-        swept = [o.removeprefix("sweep.").replace("_grade=", " IT") for o in summary.get("overrides", ())
-                 if o.startswith("sweep.")]  # fmt: skip  # a sweep's combination (Study.at), not a --set
+        given, swept = split_overrides(summary.get("overrides", ()))  # a sweep's grades are not a --set
         if given:
             lines.append(f"{name} what-if: " + ", ".join(f"--set {o}" for o in given))
         if swept:
-            lines.append(f"{name} swept grades: " + ", ".join(swept))
+            lines.append(f"{name} swept grades: " + ", ".join(o.replace("_grade=", " IT") for o in swept))
     settings_a, settings_b = _settings(a), _settings(b)
     for key in sorted(set(settings_a) | set(settings_b)):
         if settings_a.get(key) != settings_b.get(key):

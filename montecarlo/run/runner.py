@@ -42,7 +42,7 @@ from ..io.parquet import CHECKPOINT_KEY, write_parquet, write_samples
 from ..mc import audit
 from ..mc.chunks import Chunk, error_columns, extend, metrics_of, plan, solver_errors
 from ..mc.placing import placement_of
-from ..mc.study import Study
+from ..mc.study import Study, split_overrides
 from ..mc.yields import next_size, passes, summarise
 from ..model.loaded import LoadError
 from ..model.places import AssemblyError, Placement
@@ -86,8 +86,7 @@ def _copy_study(study: Study, folder: Path) -> None:
         text = re.sub(
             rf"^(\s*{key}\s*=\s*)(\"[^\"\n]*\"|'[^'\n]*')", rf'\g<1>"inputs/{key}.csv"', text, count=1, flags=re.M
         )
-    swept = [o.removeprefix("sweep.") for o in study.overrides if o.startswith("sweep.")]
-    what_if = [o for o in study.overrides if not o.startswith("sweep.")]
+    what_if, swept = split_overrides(study.overrides)
     if what_if:  # a what-if: the values that replaced the file's, as given
         text = (
             "# This run's what-if values replace the file's below (montecarlo run --set):\n"
