@@ -7,6 +7,7 @@ from scipy.optimize import minimize_scalar
 
 from montecarlo.fast.loaded import LoadedSolver
 from montecarlo.fast.solver import FastSolver
+from montecarlo.model.contact import inward
 from montecarlo.model.envelope import actual_curve, case_errors, tooth_envelope
 from montecarlo.model.geometry import Drive, OutputMechanism
 from montecarlo.model.kinematics import solve, solve_or_nan
@@ -605,13 +606,53 @@ def test_the_loaded_fast_path_hands_parts_that_may_not_fit_to_the_reference():
     drive = table1_drive(43)
     profile, bore, placement = _placed_cases(drive, 2, seed=3)
     profile[0, 5] = 0.001
-    placement = Placement.of(drive, 2, pin_radial=np.full((2, drive.ring_pins), 0.002))
+    placement = Placement.of(drive, 2, pin_tangential=np.full((2, drive.ring_pins), 0.002))
     solver = LoadedSolver(drive, Load(300.0, 12.0), 0.012, place_limit=0.002)
     fast = solver.solve(profile, bore, placement=placement)
     assert fast["loaded_exact"].tolist() == [True, False]
     reference = solve_loaded_or_nan(drive, profile[:1], bore[:1], Load(300.0, 12.0), placement=placement[:1])
     for name in reference:
         np.testing.assert_array_equal(fast[name][:1], reference[name], err_msg=name)
+
+
+def test_a_pin_moved_out_comes_no_nearer_the_disc_than_its_tangential_move_and_the_eccentric_s():
+    # Where the disc cannot reach a pin's outer half (2e + |shift| ≤ rp) an outward move takes
+    # the pin away from every point of the disc it can touch; else, or moved in, the whole move.
+    e, rp = 1.125, 3.0
+    size = np.hypot(0.004, 0.0005) + 0.0002  # how far it moved relative to the disc's centre
+    assert inward(0.004, 0.0005, 0.0002, e, rp) == pytest.approx(0.0007 + size**2 / 6.0, rel=1e-12)
+    assert inward(-0.004, 0.0005, 0.0002, e, rp) == pytest.approx(size, rel=1e-12)
+    assert inward(0.004, 0.0005, 0.0002, e, 2.0) == pytest.approx(size, rel=1e-12)
+    assert inward(0.0, 0.0, 0.0, e, rp) == 0.0
+
+
+def test_pins_moved_out_beyond_their_lobes_offsets_are_the_fast_paths_own_answers():
+    # A pin circle larger by up to 8 µm (an outward class such as H7) against lobes with 1 µm of
+    # offset: the pins move away from the disc, so both fast paths answer every sample themselves
+    # (bounding each pin's contact from below at δ − (|tangential| + |shift| + ...), not δ − |move|:
+    # with the whole move they handed every one to the exact solvers), as the exact solvers do.
+    drive = table1_drive(43)
+    rng = np.random.default_rng(5)
+    cases, n = 4, drive.ring_pins
+    profile = rng.uniform(0.001, 0.012, (cases, drive.z1))
+    bore = rng.uniform(0.005, 0.008, (cases, drive.output.output_pins))
+    placement = Placement.of(drive, cases, pin_radial=np.linspace(0.002, 0.008, cases)[:, None] + np.zeros((1, n)),
+                             pin_tangential=rng.uniform(-0.0005, 0.0005, (cases, n)),
+                             eccentricity_error=rng.uniform(-0.0002, 0.0002, cases))  # fmt: skip
+    fast = FastSolver(drive, 0.012, bore_limit=0.008, place_limit=0.009, bore_place_limit=0.001)
+    result = fast.solve(profile, bore, placement=placement, fallback=False)
+    assert not result["exact"].any()
+    exact = solve(drive, profile, bore, placement=placement, angles_per_pitch=fast.angles_per_pitch)
+    for name in ("fluctuation_percent", "te_pp_arcsec", "lost_motion_arcmin"):
+        np.testing.assert_allclose(result[name], getattr(exact, name), rtol=1e-6 if "te" in name else 1e-8,
+                                   err_msg=name)  # fmt: skip
+    load = Load(300.0, 12.0)
+    loaded = LoadedSolver(drive, load, 0.012, place_limit=0.009).solve(profile, bore, placement=placement,
+                                                                        fallback=False)  # fmt: skip
+    assert not loaded["loaded_exact"].any()
+    reference = solve_loaded(drive, profile, bore, load, placement=placement)
+    for name in reference:
+        np.testing.assert_allclose(loaded[name], reference[name], rtol=1e-8, err_msg=name)
 
 
 def test_the_fast_path_with_every_part_in_place_is_the_designed_drive_bit_for_bit():

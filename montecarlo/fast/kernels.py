@@ -92,10 +92,12 @@ ROOM = 1e-9  # [rad] a play this far below zero is round-off (montecarlo.model.p
 # drive's that the helpers reading it need. A pin or bore with a place bound of 0 is as
 # designed and goes through the tables; the others through exact contacts.
 # After a pin's z1 offsets: its centre as placed (x, y) [mm], the bound |w| on how far it sits
-# off its place relative to the disc's centre [mm], and per direction its last exact contact
-# (θ, dθ/dφ1 and φ1, a start for the next).
+# off its place relative to the disc's centre [mm], per direction its last exact contact
+# (θ, dθ/dφ1 and φ1, a start for the next), and how much nearer the profile it can come
+# (:func:`montecarlo.model.contact.inward`, at most |w|): its lower bounds' offset δ − this.
 PIN_X, PIN_Y, PLACE_BOUND, LAST_THETA, LAST_SLOPE, LAST_ANGLE = range(6)  # then the lead's three
-TRAILING = 9  # columns after a pin's offsets
+PLACE_INWARD = 9
+TRAILING = 10  # columns after a pin's offsets
 BORE_RADIAL, BORE_TANGENTIAL, PIN_RADIAL, PIN_TANGENTIAL, BORE_BOUND, BORE_COS, BORE_SIN = range(7)  # a bore's row
 # The last row: the as-built eccentricity, the ring's turn, the grid step, the drive's numbers
 # the helpers need, and the largest place bound of the bores and of the ring pins (0: in place).
@@ -113,7 +115,7 @@ class Tables(NamedTuple):
         np.ndarray
     )  # (2, B, E, LEVELS + 2, 2): μ over the block above [0] for δ >= level, below [1] for δ <= level; UNBOUNDED
     grid: np.ndarray  # (spacing, count, blocks, steps, limit)
-    geometry: np.ndarray  # (z1, N, R, e, ε = e / bolt radius, bolt radius)
+    geometry: np.ndarray  # (z1, N, R, e, ε = e / bolt radius, bolt radius, pin radius)
     bore_angles: np.ndarray  # (2, N_cs): cos and sin of each bore's angle in the disc frame
     pairs: np.ndarray  # (P, 2): every (ring pin, lobe) the entities meet
 
@@ -318,7 +320,7 @@ def _interpolable(contacts, d, a, k, delta, h, z1):
     # A pin off its place by up to w meets the designed contact's offset within δ ± w: its
     # branch point taken at the nearer (a tangential place also shifts the pin's phase, by
     # w/R, a fraction of a step: measured, 1e-11 rad on the interpolant).
-    offset = max(delta[pin, int(contacts[d, a, k, LOBE])] - delta[pin, delta.shape[1] - TRAILING + PLACE_BOUND], 0.0)
+    offset = max(delta[pin, int(contacts[d, a, k, LOBE])] - delta[pin, delta.shape[1] - TRAILING + PLACE_INWARD], 0.0)
     square = contacts[d, a, k, ALPHA] + beta * offset
     limit = ROOT_STEPS * h / z1
     return square >= limit * limit
@@ -449,16 +451,17 @@ def _lobe_levels(delta, limit, pairs, levels):
     ``levels`` ``(N, z1, 2)``, for the ``pairs`` the bounds read."""
     inverse = LEVELS / limit
     bound = delta.shape[1] - TRAILING + PLACE_BOUND
+    nearer = delta.shape[1] - TRAILING + PLACE_INWARD
     ring_moved = delta[delta.shape[0] - 1, RING_MOVED] > 0.0
     for i in range(pairs.shape[0]):
         k, j = pairs[i, 0], pairs[i, 1]
         w = delta[k, bound] if ring_moved else 0.0
         if w > 0.0:
             # A pin off its place by up to w: its signed distance to the disc's pin-centre curve
-            # is within w of the designed pin's, so its μ lies between the designed contact's at
-            # δ − w and at δ + w (μ grows with δ). Beyond the tabulated offsets: no bound
-            # (UNBOUNDED, −∞ below and +∞ above).
-            low, high = (delta[k, j] - w) * inverse, (delta[k, j] + w) * inverse
+            # is within w of the designed pin's (and comes down by the inward bound at most), so
+            # its μ lies between the designed contact's at δ − inward and at δ + w (μ grows with
+            # δ). Beyond the tabulated offsets: no bound (UNBOUNDED, −∞ below and +∞ above).
+            low, high = (delta[k, j] - delta[k, nearer]) * inverse, (delta[k, j] + w) * inverse
             levels[k, j, 0] = int(low) if low >= 0.0 else UNBOUNDED
             levels[k, j, 1] = math.ceil(high) if high <= LEVELS else UNBOUNDED
             continue
@@ -511,13 +514,14 @@ def _envelope_block(tables, d, b, delta, levels, value, slot, xs, rates, lower, 
             pin, lobe = entities[d, b, e, 0], entities[d, b, e, 1]
             w = delta[pin, bound] if ring_moved else 0.0
             if w > 0.0:
-                # Off its place by up to w: its μ lies between the designed contact's at δ ∓ w
+                # Off its place by up to w: its μ lies between the designed contact's at δ − inward, δ + w
                 # (:func:`_lobe_levels`). Its lower bound kept (in ``lower``, free by now) and
                 # its upper bound taken as a carrier's; the exact contact only if it can carry.
                 low, high = -np.inf, np.inf
                 if contacts[d, a, k, TRUSTED] > 0.0:
-                    if delta[pin, lobe] >= w:
-                        low = _tabulated(contacts, d, a, k, delta[pin, lobe] - w)[0]
+                    nearer = delta[pin, bound - PLACE_BOUND + PLACE_INWARD]
+                    if delta[pin, lobe] >= nearer:
+                        low = _tabulated(contacts, d, a, k, delta[pin, lobe] - nearer)[0]
                         low = -np.inf if low == np.inf else low - (1e-15 + MARGIN * abs(low))
                     if delta[pin, lobe] + w <= limit:  # (beyond the tables' offsets, no bound)
                         high = _tabulated(contacts, d, a, k, delta[pin, lobe] + w)[0]
@@ -1411,6 +1415,8 @@ def _sample(tables, delta, ring, places, s, work):
             work[k, columns + LAST_ANGLE + 3 * d] = np.inf  # no contact yet
         size = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
         work[k, columns + PLACE_BOUND] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+        nearer = contact.inward(row[k], row[n + k], shift, g[3], g[6])
+        work[k, columns + PLACE_INWARD] = nearer * (1.0 + 1e-9) if size > 0.0 else 0.0
         last[RING_MOVED] = max(last[RING_MOVED], size)
     if row.size > 2 * n + 1:
         for j in range(n_cs):
@@ -1431,11 +1437,12 @@ def _sample(tables, delta, ring, places, s, work):
 @njit(cache=True)
 def _room(work, n, z, clearance, with_bores):
     """Whether parts off their places surely fit (else the exact solver judges them): every
-    pin's offset on every lobe at least how far it moved relative to the disc's centre (its
-    signed distance to the pin-centre curve then stays ≥ 0 with the disc at nominal, so the
+    pin's offset on every lobe at least how much nearer the disc it can come
+    (:func:`montecarlo.model.contact.inward`; its signed distance to the pin-centre curve then
+    stays ≥ 0 with the disc at nominal, so the
     lag limit is not below the lead); every moved bore's clearance at least how far it, its pin
     and the eccentric moved (the disc at nominal then fits every pin)."""
-    bound = work.shape[1] - TRAILING + PLACE_BOUND
+    bound = work.shape[1] - TRAILING + PLACE_INWARD
     for k in range(n):
         w = work[k, bound]
         if w > 0.0:

@@ -27,7 +27,8 @@ every input angle of a sample; here they come from tables built once per drive a
 
 * **Places.** A ring pin off its place by at most ``w`` relative to the disc's centre has its
   ``μ`` between the designed contact's at ``δ − w`` and ``δ + w``: the tables reach
-  ``profile_limit + place_limit``, the screen reads such a pin's lower bound at ``δ − w``, and
+  ``profile_limit + place_limit``, the screen reads such a pin's lower bound at ``δ − w`` (less
+  nearer for a pin moved out, :func:`montecarlo.model.contact.inward`), and
   the pins it cannot drop are solved exactly, as the reference solves them, with their own arm
   and curvature; bores, their pins and the eccentric off their places from their centres.
 
@@ -557,7 +558,8 @@ def _pin_placed(parameters, d, phi, k, offsets, pin_x, pin_y, centre, turn, last
 def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound, bores, bore_bound):
     """Sample ``s``'s parts off their places (``places`` row ``s`` in the layout of
     :func:`montecarlo.fast.solver.place_array`, or none): each ring pin's centre
-    and how far it moved relative to the disc's centre (``bound``, 0 in place), each bore's
+    and how much nearer the disc's profile it can come (``bound``, 0 in place:
+    :func:`montecarlo.model.contact.inward`, at most how far it moved), each bore's
     centre on the disc, its pin's on the flange and how far the three moved in all. Returns
     whether any part moved, the disc centre's distance from the input axis, the ring's turn
     and whether the bores must be solved from their centres."""
@@ -573,7 +575,7 @@ def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound
     shift = row[2 * n]  # the eccentricity's error
     for k in range(n):
         pin_x[k], pin_y[k] = contact.placed(r, parameters[2], k, row[k], row[n + k])
-        size = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
+        size = contact.inward(row[k], row[n + k], shift, e, parameters[13])  # its lower bound's offset: δ − this
         bound[k] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
     has_bores = row.size > 2 * n + 1
     for j in range(n_bores):
@@ -631,8 +633,8 @@ def _solve_range(records, ids, count, pair, nominal, phases, parameters, bore_an
         moved, centre, turn, bores_moved = _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y,
                                                     bound, placed_bores, bore_bound)  # fmt: skip
         if moved:
-            # Parts that may not fit go to the reference, which judges them: a pin's offset on
-            # a lobe below how far it moved, a bore's clearance below how far it and its pin did.
+            # Parts that may not fit go to the reference, which judges them: a pin's offset on a
+            # lobe below how much nearer it can come, a bore's clearance below how far it and its pin moved.
             last_contact[:, :, 2] = np.inf
             for k in range(n):
                 for j in range(z):

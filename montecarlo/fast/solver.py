@@ -442,6 +442,7 @@ class FastSolver:
                     drive.eccentricity,
                     drive.eccentricity / bolt_radius,
                     bolt_radius,
+                    drive.pin_radius,
                 ],
                 dtype=float,
             ),

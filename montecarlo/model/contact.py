@@ -95,6 +95,26 @@ def placed(r, n, pin, radial, tangential):
 
 
 @njit(cache=True)
+def inward(radial, tangential, shift, e, rp):
+    """How much nearer the disc's profile a ring pin moved ``radial`` out and ``tangential``
+    on can come than at its place, with the disc's centre ``shift`` off [mm]: its contact then
+    lies above the designed pin's at ``δ −`` this (docs/model.md §8.6).
+
+    At most ``|u| ≤ √(radial² + tangential²) + |shift|``, the pin's move relative to the
+    disc's centre. Less for a pin moved out: the disc's material lies within ``R + e − rp`` of
+    the disc's centre (a pin-sized circle about each point of it lies inside the pin-centre
+    curve, ``|C| ≤ R + e``), within ``R + 2e − rp + |shift|`` of the input axis; where that is
+    at most ``R``, a point of the pin that is material lies on its inner side (``m·r̂ ≤ 0``,
+    ``m`` from the pin's centre), so the move comes nearer by ``u·m ≤ |tangential| + |shift|``
+    alone, and the point lies within ``rp + |tangential| + |shift| + |u|²/(2rp)`` of the pin's
+    place."""
+    size = math.sqrt(radial * radial + tangential * tangential) + abs(shift)
+    if radial < 0.0 or 2.0 * e + abs(shift) > rp:
+        return size
+    return min(size, abs(tangential) + abs(shift) + size * size / (2.0 * rp))
+
+
+@njit(cache=True)
 def flank_at(z1, n, r, e, direction, phi, pin, lobes, shortfall, radial, tangential, centre, turn=0.0, start=np.nan):
     """:func:`flank` of a pin off its place (:func:`placed`) with the disc's centre at
     ``centre`` from the input axis (the as-built eccentricity) [mm]; the disc's profile is
