@@ -889,6 +889,12 @@ def test_a_loaded_study_with_places_has_the_references_loaded_figures(tmp_path):
         ("eccentricity_tolerance_mm = 0.001", "eccentricity_tolerance_mm = 0.004",
          "tolerances.eccentricity_tolerance_mm: a ring pin can come 10.25 µm nearer"),
         ("pin_position_mm = 0.006", "pin_position_mm = 0.9", "tolerances.pin_position_mm: with the profile zone"),
+        # Absurd sizes are named in mm, never "inf µm", nor an internal error.
+        ("pin_position_mm = 0.006", "pin_position_mm = 1e308", "a ring pin can meet 5e+307 mm of offset"),
+        ("bore_position_mm = 0.004", "bore_position_mm = 1e308",
+         "tolerances.bore_position_mm: bores, output pins and the eccentric can sit 5e+307 mm off their places"),
+        ("profile_modification_mm = 0.008", "profile_modification_mm = 1e308",
+         "drive.profile_modification_mm: 1e+308 mm, with IT"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "normal"\ncp = 1e300',
          "tolerances.cp: must lie between 0.1 and 10, got 1e+300"),
         ('bolt_circle_fit = "js5"', 'bolt_circle_fit = "js5"\nplace_distribution = "worst"',

@@ -255,6 +255,12 @@ def load_study(path: str | Path, overrides: Sequence[str] = (), samples: int | N
         except ToleranceError as error:
             raise reader.fail("tolerances.profile_grades", str(error)) from None
         if modification + zone >= max_profile_error(drive):
+            if modification > zone:  # the modification takes most of it
+                raise reader.fail(
+                    "drive.profile_modification_mm",
+                    f"{modification:g} mm, with IT{grade}'s {zone * 1000:g} µm of profile error, is not small against "
+                    f"the eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)",
+                )
             raise reader.fail(
                 "tolerances.profile_grades",
                 f"IT{grade} allows {zone * 1000:g} µm of profile error, not small against the eccentricity "
@@ -566,9 +572,9 @@ def _check_places(reader: _Reader, study: Study) -> None:
     ring = {"pin_position_mm": study.pin_position / 2, "pin_circle_fit": max(map(abs, study.pin_circle_range)),
             "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
     if study.profile_limit + study.place_limit >= max_profile_error(drive):
-        reach = 1000 * (study.profile_limit + study.place_limit)
+        reach = study.profile_limit + study.place_limit
         raise reader.fail(
-            f"tolerances.{max(ring, key=ring.get)}", f"with the profile zone, a ring pin can meet {reach:g} µm of "
+            f"tolerances.{max(ring, key=ring.get)}", f"with the profile zone, a ring pin can meet {reach:g} mm of "
             f"offset, not small against the eccentricity {drive.eccentricity:g} mm (the model needs less than half "
             "of it)",
         )  # fmt: skip
@@ -589,10 +595,16 @@ def _check_places(reader: _Reader, study: Study) -> None:
         return
     least = drive.designed_bore_clearance + min(study.bore_offset(g) for g in study.bore_grades)
     least += study.output_pin_range[0]
+    bores = {"bore_position_mm": study.bore_position / 2, "output_pin_position_mm": study.output_pin_position / 2,
+             "bolt_circle_fit": max(map(abs, study.bolt_circle_range)),
+             "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
+    if study.bore_place_limit >= drive.eccentricity / 2:
+        raise reader.fail(
+            f"tolerances.{max(bores, key=bores.get)}",
+            f"bores, output pins and the eccentric can sit {study.bore_place_limit:g} mm off their places in all, not "
+            f"small against the eccentricity {drive.eccentricity:g} mm (the model needs less than half of it)",
+        )
     if study.bore_place_limit > least + 1e-12:
-        bores = {"bore_position_mm": study.bore_position / 2, "output_pin_position_mm": study.output_pin_position / 2,
-                 "bolt_circle_fit": max(map(abs, study.bolt_circle_range)),
-                 "eccentricity_tolerance_mm": study.eccentricity_tolerance}  # fmt: skip
         wider = drive.output.bore_diameter + 2 * (study.bore_place_limit - least)
         off, clearance = _distinct(study.bore_place_limit * 1000, least * 1000)
         raise reader.fail(
