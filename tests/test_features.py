@@ -620,7 +620,7 @@ def test_a_pin_moved_out_comes_no_nearer_the_disc_than_its_tangential_move_and_t
     # the pin away from every point of the disc it can touch; else, or moved in, the whole move.
     e, rp = 1.125, 3.0
     size = np.hypot(0.004, 0.0005) + 0.0002  # how far it moved relative to the disc's centre
-    assert inward(0.004, 0.0005, 0.0002, e, rp) == pytest.approx(0.0007 + size**2 / 6.0, rel=1e-12)
+    assert inward(0.004, 0.0005, 0.0002, e, rp) == pytest.approx(0.0007 + size**2 / 3.0, rel=1e-12)  # |u|²/(2r), r ≥ rp/2
     assert inward(-0.004, 0.0005, 0.0002, e, rp) == pytest.approx(size, rel=1e-12)
     assert inward(0.004, 0.0005, 0.0002, e, 2.0) == pytest.approx(size, rel=1e-12)
     assert inward(0.0, 0.0, 0.0, e, rp) == 0.0

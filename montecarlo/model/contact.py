@@ -106,12 +106,13 @@ def inward(radial, tangential, shift, e, rp):
     curve, ``|C| ≤ R + e``), within ``R + 2e − rp + |shift|`` of the input axis; where that is
     at most ``R``, a point of the pin that is material lies on its inner side (``m·r̂ ≤ 0``,
     ``m`` from the pin's centre), so the move comes nearer by ``u·m ≤ |tangential| + |shift|``
-    alone, and the point lies within ``rp + |tangential| + |shift| + |u|²/(2rp)`` of the pin's
-    place."""
+    alone, and the point lies within ``r + |tangential| + |shift| + |u|²/(2r)`` of the pin's
+    place, ``r`` the pin's own radius: taken here as at least ``rp/2``, which any pin the model
+    takes is (its shortfall is micrometres)."""
     size = math.sqrt(radial * radial + tangential * tangential) + abs(shift)
     if radial < 0.0 or 2.0 * e + abs(shift) > rp:
         return size
-    return min(size, abs(tangential) + abs(shift) + size * size / (2.0 * rp))
+    return min(size, abs(tangential) + abs(shift) + size * size / rp)
 
 
 @njit(cache=True)
