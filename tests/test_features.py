@@ -620,10 +620,42 @@ def test_a_pin_moved_out_comes_no_nearer_the_disc_than_its_tangential_move_and_t
     # the pin away from every point of the disc it can touch; else, or moved in, the whole move.
     e, rp = 1.125, 3.0
     size = np.hypot(0.004, 0.0005) + 0.0002  # how far it moved relative to the disc's centre
-    assert inward(0.004, 0.0005, 0.0002, e, rp) == pytest.approx(0.0007 + size**2 / 3.0, rel=1e-12)  # |u|²/(2r), r ≥ rp/2
+    # |u|²/(2r) with the pin's own radius r taken as at least rp/2
+    assert inward(0.004, 0.0005, 0.0002, e, rp) == pytest.approx(0.0007 + size**2 / 3.0, rel=1e-12)
     assert inward(-0.004, 0.0005, 0.0002, e, rp) == pytest.approx(size, rel=1e-12)
     assert inward(0.004, 0.0005, 0.0002, e, 2.0) == pytest.approx(size, rel=1e-12)
     assert inward(0.0, 0.0, 0.0, e, rp) == 0.0
+
+
+@pytest.mark.parametrize("drive", [table1_drive(43), Drive.from_module(43, 3.0, 0.25, 0.77)], ids=["z43", "2e-near-rp"])
+def test_a_pin_off_its_place_touches_no_earlier_than_the_designed_pin_nearer_by_the_inward_bound(drive):
+    # The exact contact of a pin off its place (its rotation μ) against the designed pin's at its
+    # offset less contact.inward: never earlier. Moves out, along and with the eccentric's error,
+    # on a drive with room (2e/r_p = 0.75) and one near the bound's condition (0.97).
+    from montecarlo.model import contact
+
+    rng = np.random.default_rng(7)
+    z1, n, r, e = drive.z1, drive.ring_pins, drive.pin_circle_radius, drive.eccentricity
+    nearer = 0
+    for _ in range(400):
+        lobes = rng.uniform(0.0, 0.03, z1)
+        k, direction, phi = int(rng.integers(n)), int(rng.choice([1, -1])), rng.uniform(0.0, 2 * np.pi)
+        radial, shortfall = rng.uniform(0.0, 0.05) * rng.integers(2), rng.uniform(0.0, 0.01)
+        tangential, shift = rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02)
+        turn = contact.ring_turn(z1, r, np.where(np.arange(n) == k, tangential, 0.0))
+        result, met = contact.flank_at(z1, n, r, e, direction, phi, k, lobes, shortfall, radial, tangential, e + shift,
+                                       turn)  # fmt: skip
+        if not result[2] or met != contact.lobe(z1, n, direction, phi, k):
+            continue  # no contact, or on another lobe than the designed pin's
+        offset = lobes[met] + shortfall - contact.inward(radial, tangential, shift, e, drive.pin_radius)
+        if offset < 0:
+            continue
+        moved = direction * result[0]
+        designed = contact.flank(z1, n, r, e, direction, phi, k, offset)
+        assert not designed[2] or moved >= direction * designed[0] - 1e-12, (k, direction, phi, radial, tangential)
+        at_place = contact.flank(z1, n, r, e, direction, phi, k, lobes[met] + shortfall)
+        nearer += bool(at_place[2] and moved < direction * at_place[0] - 1e-9)
+    assert nearer > 50  # pins that do come nearer than at their place: a bound of 0 would fail
 
 
 def test_pins_moved_out_beyond_their_lobes_offsets_are_the_fast_paths_own_answers():

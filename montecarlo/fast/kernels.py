@@ -317,9 +317,10 @@ def _interpolable(contacts, d, a, k, delta, h, z1):
     if beta <= 0.0:
         return False
     pin = int(contacts[d, a, k, PIN])
-    # A pin off its place by up to w meets the designed contact's offset within δ ± w: its
-    # branch point taken at the nearer (a tangential place also shifts the pin's phase, by
-    # w/R, a fraction of a step: measured, 1e-11 rad on the interpolant).
+    # A pin off its place by up to w meets the designed contact's offset within δ ± w, and no
+    # lower than δ less the inward bound (contact.inward): its branch point taken there (a
+    # tangential place also shifts the pin's phase, by w/R, a fraction of a step: measured,
+    # 1e-11 rad on the interpolant).
     offset = max(delta[pin, int(contacts[d, a, k, LOBE])] - delta[pin, delta.shape[1] - TRAILING + PLACE_INWARD], 0.0)
     square = contacts[d, a, k, ALPHA] + beta * offset
     limit = ROOT_STEPS * h / z1

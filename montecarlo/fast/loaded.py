@@ -576,7 +576,9 @@ def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound
     for k in range(n):
         pin_x[k], pin_y[k] = contact.placed(r, parameters[2], k, row[k], row[n + k])
         size = contact.inward(row[k], row[n + k], shift, e, parameters[13])  # its lower bound's offset: δ − this
-        bound[k] = size * (1.0 + 1e-9) if size > 0.0 else 0.0
+        moved_by = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
+        # Positive for every pin that moved (its contacts are exact), however little it comes nearer.
+        bound[k] = max(size * (1.0 + 1e-9), 1e-300) if moved_by > 0.0 else 0.0
     has_bores = row.size > 2 * n + 1
     for j in range(n_bores):
         c, si = bore_angles[0, j], bore_angles[1, j]

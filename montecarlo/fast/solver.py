@@ -75,7 +75,7 @@ def tabulated_errors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``profile_error`` ``(S, z1)`` and ``ring_error`` ``(S, pins)`` (zeros for None) as
     contiguous arrays, checked against a table's range: every offset a pin meets on a lobe,
-    ``δ_j + r_k``, in ``[0, limit]`` [mm]; a ``ValueError`` otherwise (a caller's bug:
+    ``δ_j + r_k``, in ``[0, limit]`` [mm], and every ``δ_j ≥ 0``; a ``ValueError`` otherwise (a caller's bug:
     studies draw inside it)."""
     delta = np.ascontiguousarray(profile_error, dtype=float)
     if delta.ndim != 2 or delta.shape[1] != z1:
@@ -90,6 +90,8 @@ def tabulated_errors(
     high = delta.max(axis=1, initial=-np.inf) + ring.max(axis=1, initial=0.0 if pins == 0 else -np.inf)
     if np.any(low < 0) or np.any(high > limit * (1 + 1e-12)):
         raise ValueError(f"profile errors (with the ring pins') must lie in [0, {limit}] mm for this table")
+    if np.any(delta < 0):  # material added to the disc: its reach, which bounds pins moved out (contact.inward)
+        raise ValueError("profile errors must not be negative (material removed), as the exact solver takes them")
     return delta, ring
 
 

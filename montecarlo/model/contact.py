@@ -98,7 +98,7 @@ def placed(r, n, pin, radial, tangential):
 def inward(radial, tangential, shift, e, rp):
     """How much nearer the disc's profile a ring pin moved ``radial`` out and ``tangential``
     on can come than at its place, with the disc's centre ``shift`` off [mm]: its contact then
-    lies above the designed pin's at ``δ −`` this (docs/model.md §8.6).
+    lies above the designed pin's at ``δ −`` this (docs/model.md §7.2, "Places").
 
     At most ``|u| ≤ √(radial² + tangential²) + |shift|``, the pin's move relative to the
     disc's centre. Less for a pin moved out: the disc's material lies within ``R + e − rp`` of
