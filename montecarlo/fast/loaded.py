@@ -575,10 +575,10 @@ def _placing(parameters, bore_angles, places, s, n, n_bores, pin_x, pin_y, bound
     shift = row[2 * n]  # the eccentricity's error
     for k in range(n):
         pin_x[k], pin_y[k] = contact.placed(r, parameters[2], k, row[k], row[n + k])
-        size = contact.inward(row[k], row[n + k], shift, e, parameters[13])  # its lower bound's offset: δ − this
-        moved_by = math.sqrt(row[k] * row[k] + row[n + k] * row[n + k]) + abs(shift)
+        nearer = contact.inward(row[k], row[n + k], shift, e, parameters[13])  # its lower bound's offset: δ − this
         # Positive for every pin that moved (its contacts are exact), however little it comes nearer.
-        bound[k] = max(size * (1.0 + 1e-9), 1e-300) if moved_by > 0.0 else 0.0
+        moved_pin = row[k] != 0.0 or row[n + k] != 0.0 or shift != 0.0
+        bound[k] = max(nearer * (1.0 + 1e-9), 1e-300) if moved_pin else 0.0
     has_bores = row.size > 2 * n + 1
     for j in range(n_bores):
         c, si = bore_angles[0, j], bore_angles[1, j]
