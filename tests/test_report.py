@@ -165,6 +165,9 @@ def test_the_report_fits_the_screen_in_a_real_browser(run, tmp_path, width):
     assert measured["smallest"] >= 9.0, measured["smallest_at"]
     if width >= 1280:
         assert not measured["scrolling"], measured["scrolling"]  # on a desktop nothing needs its own scrolling
+    else:  # a table of labels and values fits a phone by folding its labels (it scrolled until 2026-12-21)
+        labelled = [name for name in measured["scrolling"] if name.startswith(("Geometry", "Acceptance"))]
+        assert not labelled, labelled
 
 
 @pytest.mark.skipif(shutil.which("pdftotext") is None, reason="needs poppler's pdftotext (.ci/run installs it)")
@@ -184,3 +187,23 @@ def test_the_shipped_example_rebuilds_with_montecarlo_report(tmp_path):
     (folder / "report.html").unlink()
     assert main(["report", str(folder)]) == 0
     assert "Recommendation" in (folder / "report.html").read_text(encoding="utf-8")
+
+
+def test_labels_of_points_close_together_do_not_overlap():
+    # The Quick start's cost-against-yield figure printed IT7/IT7 over IT6/IT8 (costs 4.00 and
+    # 4.24, yields 91.1 % and 92.3 %) until 2026-12-21.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from montecarlo.report import figures
+
+    fig = figures._pyplot()(figsize=(6.0, 3.6))  # the report's, with the Quick start's Pareto set
+    ax = fig.add_subplot()
+    points = [("IT9/IT9", 2.0, 10.7), ("IT8/IT9", 2.41, 21.8), ("IT8/IT8", 2.83, 38.3), ("IT7/IT8", 3.41, 65.8),
+              ("IT7/IT7", 4.0, 91.1), ("IT6/IT8", 4.24, 92.3), ("IT6/IT7", 4.83, 99.2)]  # fmt: skip
+    ax.plot([p[1] for p in points], [p[2] for p in points], "-o")
+    ax.scatter([8.0], [99.2])  # the dearest combination: the axes' width as in the report
+    figures._labels(ax, points)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    boxes = [text.get_window_extent(renderer) for text in ax.texts]
+    assert [text.get_text() for text in ax.texts] == [p[0] for p in points]
+    assert not [(i, j) for i in range(len(boxes)) for j in range(i) if boxes[i].overlaps(boxes[j])]

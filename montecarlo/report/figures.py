@@ -72,6 +72,27 @@ def heatmap(summary: dict) -> Markup:
     return _svg(fig)
 
 
+def _labels(ax, points: list[tuple[str, float, float]]) -> None:
+    """Label each point beside it, on the first side where the label overlaps no label already
+    placed (the Pareto set's points can lie close together: IT7/IT7 and IT6/IT8 of the Quick
+    start are 0.24 apart in cost and 1.2 % in yield)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    # Below right, above right, above left, below left of the point [pt], with its alignment.
+    sides = [((4, -10), "left"), ((4, 5), "left"), ((-4, 5), "right"), ((-4, -10), "right")]
+    renderer = FigureCanvasAgg(ax.figure).get_renderer()  # the labels' sizes, as drawn
+    ax.figure.draw(renderer)  # the axes' limits and layout as they will be: every other artist is in
+    placed = []
+    for text, x, y in points:
+        for offset, align in sides:
+            label = ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
+            box = label.get_window_extent(renderer).expanded(1.05, 1.1)
+            if not any(box.overlaps(other) for other in placed) or (offset, align) == sides[-1]:
+                break
+            label.remove()
+        placed.append(box)
+
+
 def cost_yield(summary: dict) -> Markup:
     """Cost against the yield's lower bound, with the Pareto set joined and the target drawn."""
     Figure = _pyplot()
@@ -96,14 +117,6 @@ def cost_yield(summary: dict) -> Markup:
             markersize=4,
             label="Pareto set",
         )
-        for c in line:
-            ax.annotate(
-                f"IT{c['profile_grade']}/IT{c['bore_grade']}",
-                (c["cost"], 100 * c["yield_ci_low"]),
-                textcoords="offset points",
-                xytext=(4, -10),
-                fontsize=9,
-            )
     ax.axhline(100 * summary["limits"]["target_yield"], color=LIMIT_COLOUR, linestyle="--", label="target")
     chosen = summary.get("recommended")
     if chosen:
