@@ -189,21 +189,24 @@ def test_the_shipped_example_rebuilds_with_montecarlo_report(tmp_path):
     assert "Recommendation" in (folder / "report.html").read_text(encoding="utf-8")
 
 
-def test_labels_of_points_close_together_do_not_overlap():
+def test_labels_of_points_close_together_do_not_overlap(monkeypatch):
     # The Quick start's cost-against-yield figure printed IT7/IT7 over IT6/IT8 (costs 4.00 and
     # 4.24, yields 91.1 % and 92.3 %) until 2026-12-21.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from montecarlo.report import figures
 
-    fig = figures._pyplot()(figsize=(6.0, 3.6))  # the report's, with the Quick start's Pareto set
-    ax = fig.add_subplot()
-    points = [("IT9/IT9", 2.0, 10.7), ("IT8/IT9", 2.41, 21.8), ("IT8/IT8", 2.83, 38.3), ("IT7/IT8", 3.41, 65.8),
-              ("IT7/IT7", 4.0, 91.1), ("IT6/IT8", 4.24, 92.3), ("IT6/IT7", 4.83, 99.2)]  # fmt: skip
-    ax.plot([p[1] for p in points], [p[2] for p in points], "-o")
-    ax.scatter([8.0], [99.2])  # the dearest combination: the axes' width as in the report
-    figures._labels(ax, points)
-    renderer = FigureCanvasAgg(fig).get_renderer()
+    front = [(9, 9, 2.0, 0.107), (8, 9, 2.41, 0.218), (8, 8, 2.83, 0.383), (7, 8, 3.41, 0.658), (7, 7, 4.0, 0.911),
+             (6, 8, 4.24, 0.923), (6, 7, 4.83, 0.992)]  # the Quick start's Pareto set  # fmt: skip
+    cells = [{"profile_grade": p, "bore_grade": b, "cost": c, "yield_ci_low": y} for p, b, c, y in front]
+    cells.append({"profile_grade": 5, "bore_grade": 5, "cost": 8.0, "yield_ci_low": 0.992})
+    summary = {"cells": cells, "analysis": {"pareto": [c[:2] for c in front]}, "limits": {"target_yield": 0.9},
+               "recommended": cells[4]}  # fmt: skip
+    drawn = []
+    monkeypatch.setattr(figures, "_svg", lambda fig: drawn.append(fig) or "")
+    figures.cost_yield(summary)
+    (ax,) = drawn[0].axes
+    renderer = FigureCanvasAgg(drawn[0]).get_renderer()
     boxes = [text.get_window_extent(renderer) for text in ax.texts]
-    assert [text.get_text() for text in ax.texts] == [p[0] for p in points]
+    assert [text.get_text() for text in ax.texts] == [f"IT{p}/IT{b}" for p, b, *_ in front]
     assert not [(i, j) for i in range(len(boxes)) for j in range(i) if boxes[i].overlaps(boxes[j])]

@@ -73,24 +73,34 @@ def heatmap(summary: dict) -> Markup:
 
 
 def _labels(ax, points: list[tuple[str, float, float]]) -> None:
-    """Label each point beside it, on the first side where the label overlaps no label already
-    placed (the Pareto set's points can lie close together: IT7/IT7 and IT6/IT8 of the Quick
-    start are 0.24 apart in cost and 1.2 % in yield)."""
+    """Label each point beside it, on the first side where the label stays inside the axes and
+    overlaps no label already placed (the Pareto set's points can lie close together: IT7/IT7
+    and IT6/IT8 of the Quick start are 0.24 apart in cost and 1.2 % in yield)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    # Below right, above right, above left, below left of the point [pt], with its alignment.
-    sides = [((4, -10), "left"), ((4, 5), "left"), ((-4, 5), "right"), ((-4, -10), "right")]
+    # Below right, right, above right of the point, then the same on its left [pt], with the alignment.
+    sides = [((4, -10), "left"), ((6, -3), "left"), ((4, 5), "left"), ((-4, -10), "right"), ((-6, -3), "right"),
+             ((-4, 5), "right")]  # fmt: skip
     renderer = FigureCanvasAgg(ax.figure).get_renderer()  # the labels' sizes, as drawn
     ax.figure.draw(renderer)  # the axes' limits and layout as they will be: every other artist is in
+    frame = ax.get_window_extent(renderer)
     placed = []
     for text, x, y in points:
+        best = None  # the first side that overlaps no label, where none fits inside the axes
         for offset, align in sides:
             label = ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
-            box = label.get_window_extent(renderer).expanded(1.05, 1.1)
-            if not any(box.overlaps(other) for other in placed) or (offset, align) == sides[-1]:
-                break
+            box = label.get_window_extent(renderer)  # a line high: it has its own leading
             label.remove()
-        placed.append(box)
+            if not any(box.overlaps(other) for other in placed):
+                inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+                if inside:
+                    best = (offset, align, box)
+                    break
+                best = best or (offset, align, box)
+        offset, align, box = best or (*sides[0], None)
+        ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
+        if box is not None:
+            placed.append(box)
 
 
 def cost_yield(summary: dict) -> Markup:
@@ -132,6 +142,7 @@ def cost_yield(summary: dict) -> Markup:
     ax.set_xlabel("relative cost")
     ax.set_ylabel("yield, lower confidence bound [%]")
     ax.set_title("Cost against yield")
+    _labels(ax, [(f"IT{c['profile_grade']}/IT{c['bore_grade']}", c["cost"], 100 * c["yield_ci_low"]) for c in line])
     ax.legend(fontsize=9, loc="lower right")
     return _svg(fig)
 
