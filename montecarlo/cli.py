@@ -746,6 +746,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _say_error(error)
 
 
+def _cut(message: str, longest: int = 240) -> str:
+    """``message`` with every word longer than ``longest`` characters cut in its middle: a bad
+    input's value is quoted in its line, and a 100,000-character cell should not be (a path
+    keeps its start and its file's name)."""
+    return " ".join(word if len(word) <= longest else f"{word[:120]}…[{len(word):,} characters]…{word[-60:]}"
+                    for word in message.split(" "))  # fmt: skip
+
+
 def _say_error(error: Exception) -> int:
     """One line on standard error for ``error``; its exit code.
 
@@ -756,7 +764,7 @@ def _say_error(error: Exception) -> int:
     from .errors import AuditStopped, InputError
 
     if isinstance(error, InputError):
-        print(f"montecarlo: {error}", file=sys.stderr)
+        print(f"montecarlo: {_cut(str(error))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if isinstance(error, OSError) and error.strerror:
         where = f"{error.filename}: " if error.filename else ""

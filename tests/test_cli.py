@@ -91,11 +91,16 @@ def test_bad_file_level_input(tmp_path, capsys):
         (write(tmp_path / "empty.csv", [""]), "empty"),
         (write(tmp_path / "header_only.csv", [HEADER]), "no cases"),
         (tmp_path / "missing.csv", "cannot be read"),
+        # A probe of 2026-12-21: the column given twice went unnamed; a semicolon-separated file
+        # read as one unknown column; a 100,000-character cell was quoted whole.
+        (write(tmp_path / "twice.csv", ["z1,module_mm,z1", "9,1,9"]), "column z1: given twice"),
+        (write(tmp_path / "semicolons.csv", ["z1;module_mm", "9;1"]), "separate the columns by commas"),
+        (write(tmp_path / "long.csv", ["z1," + "m" * 100_000, "9,1"]), "characters]"),
     ]
     for source, words in cases:
         assert main(["evaluate", str(source), "-o", str(target)]) == 2
         err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and words in err, err
+        assert len(err.splitlines()) == 1 and words in err and len(err) < 3000, err[:300]
         assert not target.exists()
 
 
@@ -219,3 +224,15 @@ def test_a_what_if_is_validated_recorded_and_compared(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--set limits.target_yield=2" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize("value", ["١٥", "½", "3.5.1"])
+def test_a_what_if_number_is_a_plain_decimal_as_a_cell_is(tmp_path, capsys, value):
+    # A probe of 2026-12-21: --set fell back on float(), which reads Arabic-Indic digits '١٥' as 15.
+    from studies import write_study
+
+    study = write_study(tmp_path)
+    assert main(["run", str(study), "--out", str(tmp_path / "out"), "--set", f"limits.lost_motion_arcmin={value}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"--set limits.lost_motion_arcmin={value}" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()

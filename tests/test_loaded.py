@@ -119,6 +119,11 @@ def test_a_rigid_tip_event_has_finite_loaded_figures_that_converge():
         ({"contact_law": "spring"}, "contact_law"),
         ({"contact_law": "linear"}, "contact_stiffness_n_per_mm"),
         ({"contact_stiffness_n_per_mm": 1e5}, "contact_stiffness_n_per_mm"),
+        # A probe of 2026-12-21: 1e17 made the audit stop a run (round-off), 1e-3 a lost motion
+        # of 10⁵ degrees and a run that did not end.
+        ({"contact_law": "linear", "contact_stiffness_n_per_mm": 1e17}, "contact_stiffness_n_per_mm"),
+        ({"contact_law": "linear", "contact_stiffness_n_per_mm": 1e-3}, "contact_stiffness_n_per_mm"),
+        ({"contact_law": "linear", "contact_stiffness_n_per_mm": True}, "contact_stiffness_n_per_mm"),
         ({"test_torque_nm": 600.0}, "test_torque_nm"),
         ({"poisson_ratio": 0.5}, "poisson_ratio"),
     ],

@@ -210,3 +210,20 @@ def test_labels_of_points_close_together_do_not_overlap(monkeypatch):
     boxes = [text.get_window_extent(renderer) for text in ax.texts]
     assert [text.get_text() for text in ax.texts] == [f"IT{p}/IT{b}" for p, b, *_ in front]
     assert not [(i, j) for i in range(len(boxes)) for j in range(i) if boxes[i].overlaps(boxes[j])]
+
+
+def test_a_limit_far_beyond_the_samples_is_noted_not_drawn():
+    # A probe of 2026-12-21: a limit of 1e308 overflowed the histogram's axis (a RuntimeWarning
+    # on standard error; an error under this suite's filterwarnings).
+    import numpy as np
+    import pandas as pd
+
+    from montecarlo.report import figures
+
+    rng = np.random.default_rng(1)
+    samples = pd.DataFrame({"profile_grade": 7, "bore_grade": 7, "fluctuation_percent": rng.uniform(0.5, 2, 200),
+                            "lost_motion_arcmin": rng.uniform(1, 3, 200)})  # fmt: skip
+    summary = {"analysis": {"focus": [7, 7]}, "limits": {"fluctuation_percent": 1e308, "lost_motion_arcmin": 2.5}}
+    drawn = figures.distributions(summary, samples)
+    assert "limit 1e+308 % lies far off the axis" in drawn[0]["note"]
+    assert "limit 2.5 arcmin" in drawn[1]["svg"] and "off the axis" not in drawn[1]["note"]

@@ -218,10 +218,13 @@ def read_cases(path: str | os.PathLike[str]) -> tuple[list[str], list[Case]]:
             if not header:
                 raise CaseError(f"{path}:1: the file is empty; it needs a header line with {', '.join(KNOWN[:1])}, ...")
             unknown = [c for c in header if c not in KNOWN]
+            if unknown and len(header) == 1 and ";" in header[0]:
+                raise CaseError(f"{path}:1: the header is one column with semicolons; separate the columns by commas")
             if unknown:
                 raise CaseError(f"{path}:1: column {unknown[0]}: unknown column (known: {', '.join(KNOWN)})")
-            if len(set(header)) != len(header):
-                raise CaseError(f"{path}:1: a column is given twice")
+            twice = next((c for i, c in enumerate(header) if c in header[:i]), None)
+            if twice is not None:
+                raise CaseError(f"{path}:1: column {twice}: given twice")
             cases = []
             for row in reader:
                 if None in row:

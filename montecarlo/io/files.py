@@ -7,6 +7,7 @@ part. An output given by the user is checked first (:func:`output_path`).
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from collections.abc import Callable, Iterable
@@ -35,6 +36,10 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     raised as an :class:`OSError` naming ``path``.
     """
     path = Path(path)
+    # A path under a file: mkdir would say "File exists", which names the wrong trouble.
+    above = next((p for p in path.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise OSError(errno.ENOTDIR, f"{above} is a file, not a folder", str(path))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -153,10 +153,9 @@ def parse_override(text: str) -> tuple[str, str, object]:
     try:
         value = tomllib.loads(f"value = {raw.strip()}")["value"]
     except tomllib.TOMLDecodeError:
-        try:
-            value = float(raw)  # '.9', which TOML does not take
-        except ValueError:
-            value = raw.strip()  # a bare word: text (distribution=normal)
+        # '.9', which TOML does not take; a plain decimal only (float() takes '١٥' too, as 15)
+        number = decimal(raw)
+        value = number if number is not None else raw.strip()  # a bare word: text (distribution=normal)
     return section, key, value
 
 

@@ -71,6 +71,11 @@ RANGES = {
     "youngs_modulus_mpa": (100.0, 1e7, "MPa"),
 }
 """Plausible bounds of a load's numbers: outside them the contact formulas lose their meaning."""
+STIFFNESS_RANGE = (1e3, 1e10, "N/mm")
+"""Of the linear law's contact stiffness: a steel pin on a 10 mm face is some 10⁵–10⁶ N/mm. Below,
+the contacts' deflections grow to the eccentricity's size (a lost motion of degrees on a small
+drive) and the model's small turns lose their meaning; above, the elastic turn drowns in the
+rigid angles' round-off (at 10¹⁴ the loaded lost motion read below the rigid one)."""
 
 
 class LoadError(InputError):
@@ -123,8 +128,13 @@ class Load:
             raise LoadError("contact_law", f"must be one of {', '.join(LAWS)}, got {self.contact_law!r}")
         if self.contact_law == "linear":
             k = self.contact_stiffness_n_per_mm
-            if k is None or not (math.isfinite(k) and k > 0):
+            if k is None or isinstance(k, bool) or not (isinstance(k, (int, float)) and math.isfinite(k) and k > 0):
                 raise LoadError("contact_stiffness_n_per_mm", f"the linear law needs a positive stiffness, got {k!r}")
+            low, high, unit = STIFFNESS_RANGE
+            if not low <= k <= high:
+                raise LoadError(
+                    "contact_stiffness_n_per_mm", f"must lie between {low:g} and {high:g} {unit} (a drive's), got {k:g}"
+                )
         elif self.contact_stiffness_n_per_mm is not None:
             raise LoadError("contact_stiffness_n_per_mm", "is for the linear law only (contact_law = linear)")
         if not 0.0 <= self.poisson_ratio < 0.5:
@@ -337,7 +347,7 @@ def _balance(load: Load, side: _Side, torque_nmm: np.ndarray) -> tuple[np.ndarra
         raise LoadError(
             "rated_torque_nm",
             "a contact is loaded past the line-contact formula (its half-width outgrows the "
-            "radii): the torque is far too high for this face width",
+            "radii): the torque is far too high for this face width and material (youngs_modulus_mpa)",
         )
     forces, _ = force(load, w, side.r1, side.r2)
     return psi, forces

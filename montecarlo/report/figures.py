@@ -188,10 +188,15 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         ax = fig.add_axes((0.11, 0.38, 0.86, 0.54))  # room below for the legend
         # The shown combinations' own range (not the whole run's); a sample beyond it is
         # counted in the note rather than piled into the last bin.
-        top = max(float(np.quantile(finite, 0.995)), limit or 0.0) * 1.08
+        high, low = float(np.quantile(finite, 0.995)), float(np.quantile(finite, 0.005))
+        # The limit on the axis unless it lies more than ten times beyond the samples: there
+        # they would fill five of the fifty bins (and a limit of 1e308 overflowed the axis).
+        on_axis = limit is not None and limit < 1e300 and (high <= 0 or limit <= 10 * high)
+        on_axis = on_axis and (name not in least or limit >= low / 10)
+        top = max(high, limit if on_axis else 0.0) * 1.08 or 1.0
         # From 0, or for a least value (the stiffness, far from 0) from just below the lower of
         # its smallest values and its limit.
-        bottom = 0.0 if name not in least else min(float(np.quantile(finite, 0.005)), limit or np.inf) * 0.95
+        bottom = 0.0 if name not in least else min(low, limit if on_axis else np.inf) * 0.95
         bins = np.linspace(bottom, top, 50)
         beyond_axis = 0
         for k, ((p, b), rows) in enumerate(groups.items()):
@@ -210,7 +215,7 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
                 linewidth=2.2 if k == 0 else 1.0,
                 label=f"IT{p}/IT{b}" + (" (recommended)" if k == 0 and summary.get("recommended") else "") + tag,
             )
-        if limit is not None:
+        if on_axis:
             kind = "least" if name in least else "limit"
             ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"{kind} {limit:g} {unit}")
         ax.set_xlim(bottom, top)
@@ -228,6 +233,9 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         )
         counted = "; the shares beyond the limit count them" if limit is not None else ""
         note = f"{beyond_axis} sample(s) lie beyond the axis ({why}){counted}." if beyond_axis else ""
+        if limit is not None and not on_axis:
+            kind = "least value" if name in least else "limit"
+            note = f"{note} The {kind} {limit:g} {unit} lies far off the axis.".strip()
 
         figures.append({"svg": _svg(fig), "alt": alt, "note": note})
     return figures
