@@ -58,12 +58,18 @@ def _template(name: str) -> str:
 def _environment() -> jinja2.Environment:
     env = jinja2.Environment(loader=jinja2.FunctionLoader(_template), autoescape=True, undefined=jinja2.StrictUndefined)
     env.filters["num"] = num
-    env.filters["pct"] = pct
-    env.filters["relpct"] = relative_percent
+    # A number and its unit on one line: the PDF's narrow columns broke "10.5 µm" and "100.0 %".
+    env.filters["pct"] = lambda value, digits=1: _unbroken(pct(value, digits))
+    env.filters["relpct"] = lambda value: _unbroken(relative_percent(value))
     env.filters["ppm"] = ppm
     env.filters["fixed"] = fixed
-    env.filters["um"] = lambda mm: "–" if mm is None else micrometres(mm)
+    env.filters["um"] = lambda mm: "–" if mm is None else _unbroken(micrometres(mm))
     return env
+
+
+def _unbroken(text: str) -> str:
+    """``text`` with its spaces no-break spaces (U+00A0)."""
+    return text.replace(" ", "\u00a0")
 
 
 # --------------------------------------------------------------------------- figures
