@@ -746,12 +746,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _say_error(error)
 
 
-def _cut(message: str, longest: int = 240) -> str:
-    """``message`` with every word longer than ``longest`` characters cut in its middle: a bad
-    input's value is quoted in its line, and a 100,000-character cell should not be (a path
-    keeps its start and its file's name)."""
-    return " ".join(word if len(word) <= longest else f"{word[:120]}…[{len(word):,} characters]…{word[-60:]}"
-                    for word in message.split(" "))  # fmt: skip
+def _cut(message: str, longest: int = 240, line: int = 4000) -> str:
+    """``message`` with every word longer than ``longest`` characters, and then the whole if
+    longer than ``line``, cut in the middle: a bad input's value is quoted in its line, and a
+    100,000-character cell should not be (a path keeps its start and its file's name)."""
+
+    def middle(text: str, size: int) -> str:
+        return text if len(text) <= size else f"{text[: size // 2]}…[{len(text):,} characters]…{text[-size // 4 :]}"
+
+    return middle(" ".join(middle(word, longest) for word in message.split(" ")), line)
 
 
 def _say_error(error: Exception) -> int:

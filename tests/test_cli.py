@@ -96,11 +96,15 @@ def test_bad_file_level_input(tmp_path, capsys):
         (write(tmp_path / "twice.csv", ["z1,module_mm,z1", "9,1,9"]), "column z1: given twice"),
         (write(tmp_path / "semicolons.csv", ["z1;module_mm", "9;1"]), "separate the columns by commas"),
         (write(tmp_path / "long.csv", ["z1," + "m" * 100_000, "9,1"]), "characters]"),
+        (
+            write(tmp_path / "spaces.csv", [HEADER, '43,3,0.25,1,"' + "1 " * 50_000 + '",8,20,80,22.25,0.0045']),
+            "characters]",
+        ),
     ]
     for source, words in cases:
         assert main(["evaluate", str(source), "-o", str(target)]) == 2
         err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and words in err and len(err) < 3000, err[:300]
+        assert len(err.splitlines()) == 1 and words in err and len(err) < 4100, err[:300]
         assert not target.exists()
 
 

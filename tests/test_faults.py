@@ -186,7 +186,7 @@ def test_bad_paths_are_one_line_exit_2_and_nothing_written(tmp_path, capsys):
         (["run", str(study), "--scheduler", "inproc://x", "--quiet"], "--scheduler"),
         (["evaluate", str(cases), "-o", str(tmp_path)], str(tmp_path)),  # -o names a folder
         (["evaluate", str(cases), "-o", str(cases)], "is the input"),
-        (["evaluate", str(cases), "-o", str(blocker / "out.csv")], "a_file is a file, not a folder"),
+        (["evaluate", str(cases), "-o", str(blocker / "out.csv")], "a_file is not a folder"),
     ]
     for command, words in commands:
         assert main(command) == 2, command

@@ -124,6 +124,7 @@ def test_a_rigid_tip_event_has_finite_loaded_figures_that_converge():
         ({"contact_law": "linear", "contact_stiffness_n_per_mm": 1e17}, "contact_stiffness_n_per_mm"),
         ({"contact_law": "linear", "contact_stiffness_n_per_mm": 1e-3}, "contact_stiffness_n_per_mm"),
         ({"contact_law": "linear", "contact_stiffness_n_per_mm": True}, "contact_stiffness_n_per_mm"),
+        ({"rated_torque_nm": True}, "rated_torque_nm"),  # a truth value is not 1 N·m
         ({"test_torque_nm": 600.0}, "test_torque_nm"),
         ({"poisson_ratio": 0.5}, "poisson_ratio"),
     ],

@@ -1,6 +1,7 @@
 """Reports: rendered from a small stored run, parsed, and read back from the PDF."""
 
 import json
+import re
 import shutil
 from html.parser import HTMLParser
 
@@ -89,6 +90,10 @@ def test_html_states_the_recommendation_of_the_summary(run, page):
     text = " ".join(" ".join(page.text).split())
     assert f"Profile IT{chosen['profile_grade']}, bores IT{chosen['bore_grade']}" in text
     assert f"{100 * chosen['yield']:.1f} %" in text
+    # A number and its unit on one line (a no-break space): the PDF's narrow columns broke them.
+    html = (run / "report.html").read_text(encoding="utf-8")
+    assert f"{100 * chosen['yield']:.1f}\u00a0%" in html and re.search("[0-9]\u00a0mm</td>", html)
+    assert not re.search(r"[0-9] (%|µm|mm|arcmin)</td>", html), re.search(r".{40}[0-9] (%|µm|mm|arcmin)</td>", html)
 
 
 def test_html_is_self_contained_with_described_figures(run, page):

@@ -36,11 +36,11 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     raised as an :class:`OSError` naming ``path``.
     """
     path = Path(path)
-    # A path under a file: mkdir would say "File exists", which names the wrong trouble.
-    above = next((p for p in path.parents if p.exists()), None)
-    if above is not None and not above.is_dir():
-        raise OSError(errno.ENOTDIR, f"{above} is a file, not a folder", str(path))
     try:
+        # A path under a file (or a dangling link): mkdir would say "File exists", which names the wrong trouble.
+        above = next((p for p in path.parents if os.path.lexists(p)), None)
+        if above is not None and not above.is_dir():
+            raise OSError(errno.ENOTDIR, f"{above} is not a folder", str(path))
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as error:

@@ -139,7 +139,8 @@ class _Reader:
 
 def parse_override(text: str) -> tuple[str, str, object]:
     """``section.key=value`` (``montecarlo run --set``) as ``(section, key, value)``: the
-    value is read as TOML (``3.5``, ``[7, 8]``, ``"normal"``), or else taken as text."""
+    value is read as TOML (``3.5``, ``[7, 8]``, ``"normal"``), else as a plain decimal (``.9``),
+    else taken as text (``normal``)."""
     if "=" not in text:
         raise StudyError(f"--set {text}: give section.key=value, e.g. limits.lost_motion_arcmin=3.5")
     name, _, raw = text.partition("=")

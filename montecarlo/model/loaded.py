@@ -86,6 +86,14 @@ class LoadError(InputError):
         self.field, self.message = field, message
 
 
+def _in_range(name: str, value, low: float, high: float, unit: str) -> None:
+    """Refuse ``value`` of field ``name`` unless a number (not a truth value) in ``[low, high]``."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise LoadError(name, f"must be a positive number, got {value!r}")
+    if not low <= value <= high:
+        raise LoadError(name, f"must lie between {low:g} and {high:g} {unit} (a drive's), got {value:g}")
+
+
 @dataclass(frozen=True)
 class Load:
     """What the loaded drive is asked to carry, and its contacts' material.
@@ -114,12 +122,8 @@ class Load:
     poisson_ratio: float = STEEL_POISSON
 
     def __post_init__(self) -> None:
-        for name, (low, high, unit) in RANGES.items():
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise LoadError(name, f"must be a positive number, got {value!r}")
-            if not low <= value <= high:
-                raise LoadError(name, f"must lie between {low:g} and {high:g} {unit} (a drive's), got {value:g}")
+        for name, bounds in RANGES.items():
+            _in_range(name, getattr(self, name), *bounds)
         if self.test_torque_nm is not None and not (
             math.isfinite(self.test_torque_nm) and 0 < self.test_torque_nm <= self.rated_torque_nm
         ):
@@ -127,14 +131,9 @@ class Load:
         if self.contact_law not in LAWS:
             raise LoadError("contact_law", f"must be one of {', '.join(LAWS)}, got {self.contact_law!r}")
         if self.contact_law == "linear":
-            k = self.contact_stiffness_n_per_mm
-            if k is None or isinstance(k, bool) or not (isinstance(k, (int, float)) and math.isfinite(k) and k > 0):
-                raise LoadError("contact_stiffness_n_per_mm", f"the linear law needs a positive stiffness, got {k!r}")
-            low, high, unit = STIFFNESS_RANGE
-            if not low <= k <= high:
-                raise LoadError(
-                    "contact_stiffness_n_per_mm", f"must lie between {low:g} and {high:g} {unit} (a drive's), got {k:g}"
-                )
+            if self.contact_stiffness_n_per_mm is None:
+                raise LoadError("contact_stiffness_n_per_mm", "the linear law needs a positive stiffness")
+            _in_range("contact_stiffness_n_per_mm", self.contact_stiffness_n_per_mm, *STIFFNESS_RANGE)
         elif self.contact_stiffness_n_per_mm is not None:
             raise LoadError("contact_stiffness_n_per_mm", "is for the linear law only (contact_law = linear)")
         if not 0.0 <= self.poisson_ratio < 0.5:

@@ -86,21 +86,21 @@ def _labels(ax, points: list[tuple[str, float, float]]) -> None:
     frame = ax.get_window_extent(renderer)
     placed = []
     for text, x, y in points:
-        best = None  # the first side that overlaps no label, where none fits inside the axes
-        for offset, align in sides:
+        # Each side's overlaps with the labels placed and whether it leaves the axes: the first
+        # side without either, else the one with the fewest.
+        trials = []
+        for order, (offset, align) in enumerate(sides):
             label = ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
             box = label.get_window_extent(renderer)  # a line high: it has its own leading
-            label.remove()
-            if not any(box.overlaps(other) for other in placed):
-                inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
-                if inside:
-                    best = (offset, align, box)
-                    break
-                best = best or (offset, align, box)
-        offset, align, box = best or (*sides[0], None)
-        ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
-        if box is not None:
-            placed.append(box)
+            outside = not (frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1)
+            trials.append((sum(box.overlaps(other) for other in placed), outside, order, label, box))
+            if trials[-1][:2] == (0, False):
+                break
+        chosen = min(trials, key=lambda t: t[:3])
+        for trial in trials:
+            if trial is not chosen:
+                trial[3].remove()
+        placed.append(chosen[4])
 
 
 def cost_yield(summary: dict) -> Markup:
@@ -192,7 +192,7 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         # The limit on the axis unless it lies more than ten times beyond the samples: there
         # they would fill five of the fifty bins (and a limit of 1e308 overflowed the axis).
         on_axis = limit is not None and limit < 1e300 and (high <= 0 or limit <= 10 * high)
-        on_axis = on_axis and (name not in least or limit >= low / 10)
+        on_axis = on_axis and (name not in least or low <= 0 or limit >= low / 10)
         top = max(high, limit if on_axis else 0.0) * 1.08 or 1.0
         # From 0, or for a least value (the stiffness, far from 0) from just below the lower of
         # its smallest values and its limit.
@@ -215,9 +215,9 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
                 linewidth=2.2 if k == 0 else 1.0,
                 label=f"IT{p}/IT{b}" + (" (recommended)" if k == 0 and summary.get("recommended") else "") + tag,
             )
+        kind = "least value" if name in least else "limit"
         if on_axis:
-            kind = "least" if name in least else "limit"
-            ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"{kind} {limit:g} {unit}")
+            ax.axvline(limit, color=LIMIT_COLOUR, linestyle="--", label=f"{kind.split()[0]} {limit:g} {unit}")
         ax.set_xlim(bottom, top)
         ax.set_xlabel(label)
         ax.set_ylabel("samples")
@@ -226,7 +226,7 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         alt = (
             f"Histogram of {label} for "
             + ", ".join(f"IT{p}/IT{b}" for p, b in combos)
-            + (f", {'least value' if name in least else 'limit'} {limit:g} {unit}" if limit is not None else "")
+            + (f", {kind} {limit:g} {unit}" if limit is not None else "")
         )
         why = (
             "unbounded fluctuation or past the shown range" if name == "fluctuation_percent" else "past the shown range"
@@ -234,7 +234,6 @@ def distributions(summary: dict, samples: pd.DataFrame) -> list[dict]:
         counted = "; the shares beyond the limit count them" if limit is not None else ""
         note = f"{beyond_axis} sample(s) lie beyond the axis ({why}){counted}." if beyond_axis else ""
         if limit is not None and not on_axis:
-            kind = "least value" if name in least else "limit"
             note = f"{note} The {kind} {limit:g} {unit} lies far off the axis.".strip()
 
         figures.append({"svg": _svg(fig), "alt": alt, "note": note})

@@ -113,7 +113,7 @@ def _drive_rows(drive: dict) -> list[tuple[str, str]]:
         ]
     if drive.get("profile_modification_mm"):
         rows.append(("designed profile modification", f"{1000 * drive['profile_modification_mm']:.3g} µm"))
-    return rows
+    return [(name, _unbroken(value)) for name, value in rows]
 
 
 def read_run_json(path: Path) -> dict:
