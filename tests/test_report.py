@@ -232,3 +232,24 @@ def test_a_limit_far_beyond_the_samples_is_noted_not_drawn():
     drawn = figures.distributions(summary, samples)
     assert "limit 1e+308 % lies far off the axis" in drawn[0]["note"]
     assert "limit 2.5 arcmin" in drawn[1]["svg"] and "off the axis" not in drawn[1]["note"]
+
+
+def test_labels_that_cannot_be_placed_cleanly_are_left_out_not_piled_up():
+    # The robot-joint study's Pareto set has eight combinations at 0 % yield between costs 3 and 5.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from montecarlo.report import figures
+
+    fig = figures._pyplot()(figsize=(6.0, 3.6))
+    ax = fig.add_subplot()
+    points = [(f"IT{7 - i // 2}/IT{7 - i % 2}", 3.0 + 0.25 * i, 0.0) for i in range(8)] + [("IT4/IT4", 9.0, 93.7)]
+    ax.plot([p[1] for p in points], [p[2] for p in points], "-o", label="Pareto set")
+    ax.legend(loc="lower right")
+    unlabelled = figures._labels(ax, points)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    boxes = [text.get_window_extent(renderer) for text in ax.texts]
+    assert len(ax.texts) + unlabelled == len(points) and 0 < unlabelled < len(points)
+    assert "IT4/IT4" in [text.get_text() for text in ax.texts]
+    legend = ax.get_legend().get_window_extent(renderer)
+    assert not [(i, j) for i in range(len(boxes)) for j in range(i) if boxes[i].overlaps(boxes[j])]
+    assert not [box for box in boxes if box.overlaps(legend)]

@@ -72,10 +72,12 @@ def heatmap(summary: dict) -> Markup:
     return _svg(fig)
 
 
-def _labels(ax, points: list[tuple[str, float, float]]) -> None:
-    """Label each point beside it, on the first side where the label stays inside the axes and
-    overlaps no label already placed (the Pareto set's points can lie close together: IT7/IT7
-    and IT6/IT8 of the Quick start are 0.24 apart in cost and 1.2 % in yield)."""
+def _labels(ax, points: list[tuple[str, float, float]]) -> int:
+    """Label each point beside it, on the first side where the label overlaps neither a label
+    already placed nor the legend, inside the axes if it can (the Pareto set's points can lie
+    close together: IT7/IT7 and IT6/IT8 of the Quick start are 0.24 apart in cost and 1.2 % in
+    yield). A point with no free side stays unlabelled (a row of combinations at no yield);
+    returns how many."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     # Below right, right, above right of the point, then the same on its left [pt], with the alignment.
@@ -84,23 +86,30 @@ def _labels(ax, points: list[tuple[str, float, float]]) -> None:
     renderer = FigureCanvasAgg(ax.figure).get_renderer()  # the labels' sizes, as drawn
     ax.figure.draw(renderer)  # the axes' limits and layout as they will be: every other artist is in
     frame = ax.get_window_extent(renderer)
-    placed = []
+    placed = [ax.get_legend().get_window_extent(renderer)] if ax.get_legend() else []
+    unlabelled = 0
     for text, x, y in points:
-        # Each side's overlaps with the labels placed and whether it leaves the axes: the first
-        # side without either, else the one with the fewest.
-        trials = []
-        for order, (offset, align) in enumerate(sides):
+        chosen = None  # the first free side inside the axes, else the first free one
+        for offset, align in sides:
             label = ax.annotate(text, (x, y), textcoords="offset points", xytext=offset, fontsize=9, ha=align)
             box = label.get_window_extent(renderer)  # a line high: it has its own leading
-            outside = not (frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1)
-            trials.append((sum(box.overlaps(other) for other in placed), outside, order, label, box))
-            if trials[-1][:2] == (0, False):
+            if any(box.overlaps(other) for other in placed):
+                label.remove()
+                continue
+            inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+            if chosen is None or inside:
+                if chosen is not None:
+                    chosen[0].remove()
+                chosen = (label, box)
+            else:
+                label.remove()
+            if inside:
                 break
-        chosen = min(trials, key=lambda t: t[:3])
-        for trial in trials:
-            if trial is not chosen:
-                trial[3].remove()
-        placed.append(chosen[4])
+        if chosen is None:
+            unlabelled += 1
+        else:
+            placed.append(chosen[1])
+    return unlabelled
 
 
 def cost_yield(summary: dict) -> Markup:
@@ -142,8 +151,8 @@ def cost_yield(summary: dict) -> Markup:
     ax.set_xlabel("relative cost")
     ax.set_ylabel("yield, lower confidence bound [%]")
     ax.set_title("Cost against yield")
-    _labels(ax, [(f"IT{c['profile_grade']}/IT{c['bore_grade']}", c["cost"], 100 * c["yield_ci_low"]) for c in line])
     ax.legend(fontsize=9, loc="lower right")
+    _labels(ax, [(f"IT{c['profile_grade']}/IT{c['bore_grade']}", c["cost"], 100 * c["yield_ci_low"]) for c in line])
     return _svg(fig)
 
 
